@@ -1,0 +1,98 @@
+"""What every hydrocosim FMU shares: variables declared from hydrocosim.interfaces, lazy
+outputs (recomputed when an input or the state changed), units in modelDescription.xml."""
+import math
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from hydrocosim.interfaces import UNITS
+
+_CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
+              "output": Fmi2Causality.output}
+
+
+def declare(slave, variables):
+    """Register the variables on a pythonfmu slave; values live in slave.v by name."""
+    slave.v = {var.name: var.start for var in variables}
+    slave.specs = variables
+    slave.dirty = True
+    slave.initialized = False
+    for var in variables:
+        kind = Integer if var.type == "Integer" else Real
+        kwargs = dict(causality=_CAUSALITY[var.causality], description=var.description)
+        if var.causality == "output":
+            kwargs["variability"] = Fmi2Variability.continuous
+            kwargs["getter"] = _output_getter(slave, var.name)
+            kwargs["setter"] = None
+        else:
+            kwargs["variability"] = (Fmi2Variability.fixed if var.causality == "parameter"
+                                     else Fmi2Variability.continuous)
+            kwargs["getter"] = _getter(slave, var.name)
+            kwargs["setter"] = _setter(slave, var.name)
+        slave.register_variable(kind(var.name, **kwargs))
+
+
+def _getter(slave, name):
+    return lambda: slave.v[name]
+
+
+def _setter(slave, name):
+    def set_value(value):
+        slave.v[name] = value
+        slave.dirty = True
+    return set_value
+
+
+def _output_getter(slave, name):
+    def get_value():
+        if slave.dirty:
+            if not slave.initialized:  # initialization mode: state follows the parameters
+                slave.initial_state()
+            slave.compute_outputs()
+            slave.dirty = False
+        return slave.v[name]
+    return get_value
+
+
+def vector(slave, prefix, n=3):
+    """(x[1], ..., x[n]) for prefix "x", or (x[k,1], ..., x[k,n]) for prefix "x[k,"."""
+    form = "{}{}]" if prefix.endswith(",") else "{}[{}]"
+    return tuple(float(slave.v[form.format(prefix, i)]) for i in range(1, n + 1))
+
+
+def inputs_finite(slave):
+    """Names of the inputs whose value is not finite."""
+    return [var.name for var in slave.specs if var.causality == "input" and not math.isfinite(slave.v[var.name])]
+
+
+def fail(slave, time, cause):
+    """Log an error naming instance, time and cause; the step is refused (fmi2Discard)."""
+    slave.log(f"{slave.instance_name}: t = {time:.9g} s: {cause}", Fmi2Status.error)
+    return False
+
+
+def to_xml_with_units(slave, model_options=None):
+    """pythonfmu's modelDescription plus units, output dependencies and InitialUnknowns."""
+    root = Fmi2Slave.to_xml(slave, model_options or {})
+    used = sorted({var.unit for var in slave.specs})
+    units = Element("UnitDefinitions")
+    for name in used:
+        unit = SubElement(units, "Unit", {"name": name})
+        SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+    children = list(root)
+    root.insert(children.index(root.find("CoSimulation")) + 1, units)
+    index = {}
+    for i, (node, var) in enumerate(zip(root.find("ModelVariables"), slave.specs)):
+        index[var.name] = i + 1
+        if var.type == "Real":
+            node.find("Real").set("unit", var.unit)
+    structure = root.find("ModelStructure")
+    outputs = structure.find("Outputs")
+    if outputs is not None:
+        initial = SubElement(structure, "InitialUnknowns")
+        for node in outputs:
+            var = slave.specs[int(node.get("index")) - 1]
+            node.set("dependencies", " ".join(str(index[d]) for d in var.depends))
+            SubElement(initial, "Unknown", {"index": node.get("index")})
+    return root

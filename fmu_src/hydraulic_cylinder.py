@@ -1,0 +1,79 @@
+"""HydraulicCylinder FMU: one valve-controlled cylinder G_k turning joint k (paper eqs. 1-6)."""
+import math
+
+from pythonfmu import Fmi2Slave
+
+from _fmu_common import declare, fail, inputs_finite, to_xml_with_units, vector
+from hydrocosim.interfaces import cylinder_variables
+from hydrocosim.physics import hydraulics as hyd
+from hydrocosim.physics import kinematics as kin
+
+
+class HydraulicCylinder(Fmi2Slave):
+    author = "hydrocosim"
+    description = ("Valve-controlled hydraulic cylinder driving a revolute joint: chamber flow balance "
+                   "(eqs. 4-5) and generalized force Q = N s' (eqs. 2, 3, 6), Bagautdinov et al. 2014")
+    to_xml = to_xml_with_units
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        declare(self, cylinder_variables())
+        self.p1 = self.p2 = None
+        self.substeps = [None, None]
+
+    def setup_experiment(self, start_time, *args):
+        self.time = start_time
+
+    def exit_initialization_mode(self):
+        self.initial_state()
+        self.initialized = True
+
+    def initial_state(self):
+        v = self.v
+        self.geometry = (vector(self, "a"), vector(self, "L"), vector(self, "b"), v["d"],
+                         kin.rpy_matrix(vector(self, "rpy")))
+        self.p1, self.p2 = float(v["p1_0"]), float(v["p2_0"])
+        self.dirty = True
+
+    def kinematics(self):
+        a, L, b, d, c = self.geometry
+        return kin.cylinder_kinematics(self.v["q"], a, L, b, d, c)
+
+    def compute_outputs(self):
+        v = self.v
+        s, sp = self.kinematics()
+        v["s"], v["s_prime"], v["sd"] = s, sp, sp * v["qd"]
+        v["p1"], v["p2"] = self.p1, self.p2
+        v["N"] = kin.rod_force(self.p1, self.p2, v["F1"], v["F2"])
+        v["Q"] = kin.generalized_force(v["N"], sp)
+        v["vol1"], v["vol2"] = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
+        v["Qv1"], v["Qv2"] = hyd.valve_flows(v["u"], self.p1, self.p2, v["p_supply"], v["p_tank"],
+                                             v["mu"], v["rho"])
+
+    def do_step(self, current_time, step_size):
+        v = self.v
+        bad = inputs_finite(self)
+        if bad:
+            return fail(self, current_time, f"input {', '.join(bad)} is not finite")
+        s, sp = self.kinematics()
+        sd = sp * v["qd"]
+        vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
+        if vol1 <= 0.0 or vol2 <= 0.0:
+            return fail(self, current_time, f"chamber volume is not positive (V1 + F1 s = {vol1:.6g} m3, "
+                                            f"V2 - F2 s = {vol2:.6g} m3 at s = {s:.6g} m)")
+        src1, src2 = hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"])
+        k = v["mu"] * abs(v["u"]) * math.sqrt(2.0 / v["rho"])
+        atol = v["tolerance"] * v["p_supply"]
+        try:
+            p1, self.substeps[0], _ = hyd.integrate_chamber(self.p1, step_size, v["E"] / vol1, k, src1,
+                                                            -v["F1"] * sd, atol, self.substeps[0])
+            p2, self.substeps[1], _ = hyd.integrate_chamber(self.p2, step_size, v["E"] / vol2, k, src2,
+                                                            v["F2"] * sd, atol, self.substeps[1])
+        except (ArithmeticError, ValueError) as error:
+            return fail(self, current_time, f"pressure integration failed: {error}")
+        if not (math.isfinite(p1) and math.isfinite(p2)):
+            return fail(self, current_time, "chamber pressure is not finite")
+        self.p1, self.p2 = p1, p2
+        self.time = current_time + step_size
+        self.dirty = True
+        return True

@@ -1,0 +1,89 @@
+"""Mechanism FMU: n rigid links in a serial chain of revolute joints (paper eq. 7).
+
+The number of links is fixed when the FMU is built: the build makes a subclass MechanismN
+with n_links = N (see hydrocosim.build).
+"""
+import math
+
+from pythonfmu import Fmi2Slave
+
+from _fmu_common import declare, fail, inputs_finite, to_xml_with_units, vector
+from hydrocosim.interfaces import mechanism_variables
+from hydrocosim.physics import dynamics as dyn
+from hydrocosim.physics.integrators import integrate_dopri
+from hydrocosim.physics.kinematics import rpy_matrix
+
+
+class Mechanism(Fmi2Slave):
+    author = "hydrocosim"
+    description = ("Serial chain of rigid links on revolute joints driven by generalized forces: "
+                   "M(q) q'' + h(q, q') = Q (eq. 7) by recursive Newton-Euler and composite rigid bodies")
+    to_xml = to_xml_with_units
+    n_links = 3
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        declare(self, mechanism_variables(self.n_links))
+        self.y = None
+        self.substep = None
+
+    def setup_experiment(self, start_time, *args):
+        self.time = start_time
+
+    def exit_initialization_mode(self):
+        self.initial_state()
+        self.initialized = True
+
+    def initial_state(self):
+        n, v = self.n_links, self.v
+        inertias = []
+        for k in range(1, n + 1):
+            xx, yy, zz = v[f"Ixx[{k}]"], v[f"Iyy[{k}]"], v[f"Izz[{k}]"]
+            xy, xz, yz = v[f"Ixy[{k}]"], v[f"Ixz[{k}]"], v[f"Iyz[{k}]"]
+            inertias.append(((xx, xy, xz), (xy, yy, yz), (xz, yz, zz)))
+        self.chain = dyn.Chain(
+            offsets=[vector(self, f"L[{k},") for k in range(1, n + 1)],
+            masses=[v[f"m[{k}]"] for k in range(1, n + 1)],
+            coms=[vector(self, f"c[{k},") for k in range(1, n + 1)],
+            inertias=inertias,
+            axes=[rpy_matrix(vector(self, f"rpy[{k},")) for k in range(1, n + 1)],
+            tip=vector(self, "tip"),
+        )
+        self.gravity = vector(self, "g")
+        self.y = [float(v[f"q0[{k}]"]) for k in range(1, n + 1)] + [float(v[f"qd0[{k}]"]) for k in range(1, n + 1)]
+        self.dirty = True
+
+    def torques(self):
+        return [self.v[f"Q[{k}]"] for k in range(1, self.n_links + 1)]
+
+    def compute_outputs(self):
+        n, v = self.n_links, self.v
+        q, qd = self.y[:n], self.y[n:]
+        qdd = dyn.forward_dynamics(self.chain, q, qd, self.torques(), self.gravity)
+        for k in range(n):
+            v[f"q[{k + 1}]"], v[f"qd[{k + 1}]"], v[f"qdd[{k + 1}]"] = q[k], qd[k], qdd[k]
+        for j, x in enumerate(dyn.tip_position(self.chain, q)):
+            v[f"p_tip[{j + 1}]"] = x
+        v["E_kin"] = dyn.kinetic_energy(self.chain, q, qd)
+
+    def do_step(self, current_time, step_size):
+        n = self.n_links
+        bad = inputs_finite(self)
+        if bad:
+            return fail(self, current_time, f"input {', '.join(bad)} is not finite")
+        tau, chain, gravity = self.torques(), self.chain, self.gravity
+
+        def rate(t, y):
+            return y[n:] + dyn.forward_dynamics(chain, y[:n], y[n:], tau, gravity)
+
+        tol = self.v["tolerance"]
+        try:
+            y, self.substep, _ = integrate_dopri(rate, current_time, self.y, step_size, tol, tol, self.substep)
+        except (ArithmeticError, ValueError, OverflowError) as error:
+            return fail(self, current_time, f"state integration failed: {error}")
+        if not all(math.isfinite(x) for x in y):
+            return fail(self, current_time, "joint state is not finite")
+        self.y = y
+        self.time = current_time + step_size
+        self.dirty = True
+        return True

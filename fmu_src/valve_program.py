@@ -1,0 +1,49 @@
+"""ValveProgram FMU: open-loop valve openings u[k](t), the paper's triangular program or a table.
+
+The number of channels is fixed when the FMU is built (subclass ValveProgramN, see hydrocosim.build).
+"""
+from pythonfmu import Fmi2Slave
+
+from _fmu_common import declare, to_xml_with_units
+from hydrocosim.interfaces import TABLE, TABLE_SIZE, valve_program_variables
+from hydrocosim.physics.programs import table_program, triangular_program
+
+
+class ValveProgram(Fmi2Slave):
+    author = "hydrocosim"
+    description = "Valve opening program: u_k(t) = sign_k u(t), triangular (paper) or piecewise-linear table"
+    to_xml = to_xml_with_units
+    n_channels = 3
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        declare(self, valve_program_variables(self.n_channels, TABLE_SIZE))
+        self.time = 0.0
+
+    def setup_experiment(self, start_time, *args):
+        self.time = start_time
+        self.dirty = True
+
+    def initial_state(self):
+        pass
+
+    def exit_initialization_mode(self):
+        self.initialized = True
+
+    def compute_outputs(self):
+        v, t = self.v, self.time
+        if v["program"] == TABLE:
+            m = int(v["table_n"])
+            times = [v[f"table_t[{i}]"] for i in range(1, m + 1)]
+            for k in range(1, self.n_channels + 1):
+                values = [v[f"table_u[{k},{i}]"] for i in range(1, m + 1)]
+                v[f"u[{k}]"] = v[f"sign[{k}]"] * table_program(t, times, values)
+        else:
+            u = triangular_program(t, v["U"], v["tau"])
+            for k in range(1, self.n_channels + 1):
+                v[f"u[{k}]"] = v[f"sign[{k}]"] * u
+
+    def do_step(self, current_time, step_size):
+        self.time = current_time + step_size
+        self.dirty = True
+        return True

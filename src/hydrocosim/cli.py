@@ -1,0 +1,140 @@
+"""Command line: hydrocosim run | reference | build."""
+import argparse
+import sys
+from pathlib import Path
+
+from .build import DEFAULT_FMU_DIR, PACKAGE_DIR, build_fmu
+from .errors import InputError, SimulationError
+
+SEED = "seed_three_link.toml"
+
+
+def default_scenario():
+    for base in (PACKAGE_DIR / "scenarios", PACKAGE_DIR.parents[1] / "scenarios"):
+        if (base / SEED).is_file():
+            return base / SEED
+    raise InputError(f"the seed scenario {SEED} was not found; give a scenario file")
+
+
+def _positive(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="hydrocosim", description="Hydraulic cylinders and multi-link mechanisms "
+                                "as FMI 2.0 co-simulation units")
+    sub = p.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="co-simulate a scenario (default: the paper's example)")
+    run.add_argument("scenario", nargs="?", help="scenario TOML file (default: the seed scenario)")
+    run.add_argument("--out", help="output folder (default: results/<scenario name>)")
+    run.add_argument("--step", type=_positive, help="communication step, s")
+    run.add_argument("--stop", type=_positive, help="stop time, s")
+    run.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"])
+    run.add_argument("--extrapolation", type=int, choices=[0, 1, 2], help="input extrapolation order")
+    run.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where FMUs are built (default: build/fmus)")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--no-plots", action="store_true", help="write results.csv only")
+    ref = sub.add_parser("reference", help="solve a scenario as one stiff ODE system (the yardstick)")
+    ref.add_argument("scenario", nargs="?", help="scenario TOML file (default: the seed scenario)")
+    ref.add_argument("--out", help="output folder (default: results/<scenario name>)")
+    ref.add_argument("--stop", type=_positive, help="stop time, s")
+    ref.add_argument("--step", type=_positive, help="output interval, s (default: the scenario's step)")
+    ref.add_argument("--rtol", type=_positive, help="relative tolerance (default: the scenario's, else 1e-10)")
+    bld = sub.add_parser("build", help="build the FMUs a scenario needs and print their paths")
+    bld.add_argument("scenario", nargs="?", help="scenario TOML file (default: the seed scenario)")
+    bld.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
+    bld.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    return p
+
+
+def _out_dir(args, scenario):
+    return Path(args.out) if args.out else Path("results") / scenario.path.stem
+
+
+def _progress(enabled):
+    if not enabled:
+        return None, lambda: None
+    from tqdm import tqdm
+    bar = tqdm(total=100, unit="%", desc="co-simulation", file=sys.stderr, disable=None,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}]")
+    last = [0]
+
+    def update(done, total):
+        pct = int(100 * done / total)
+        if pct > last[0]:
+            bar.update(pct - last[0])
+            last[0] = pct
+    return update, bar.close
+
+
+def cmd_run(args):
+    from .plots import scenario_figures
+    from .scenario import load_scenario
+    from .simulation import co_simulate
+    scenario = load_scenario(args.scenario or default_scenario(), step=args.step, stop_time=args.stop,
+                             algorithm=args.algorithm, extrapolation=args.extrapolation)
+    out = _out_dir(args, scenario)
+    for stale in ("results.csv", "results.partial.csv"):
+        (out / stale).unlink(missing_ok=True)
+    update, close = _progress(not args.no_progress)
+    try:
+        results = co_simulate(scenario, fmu_dir=args.fmu_dir, progress=update)
+    except SimulationError as error:
+        close()
+        partial = error.args[1].write_csv(out / "results.csv") if len(error.args) > 1 else None
+        where = f"; results up to the failure in {partial}" if partial else ""
+        raise SimulationError(f"{scenario.path}: {error.args[0]}{where}") from None
+    close()
+    path = results.write_csv(out / "results.csv")
+    print(f"wrote {path}")
+    if not args.no_plots:
+        for fig in scenario_figures(results, scenario, out):
+            print(f"wrote {fig}")
+    s = results.stats
+    print(f"{s['steps']} steps of {s['step']:g} s ({s['algorithm']}, extrapolation {s['extrapolation']}): "
+          f"wall {s['wall_time']:.2f} s, in FMUs {s['fmu_time']:.2f} s, in the master {s['master_time']:.2f} s")
+    return 0
+
+
+def cmd_reference(args):
+    from .reference import solve_reference
+    from .scenario import load_scenario
+    scenario = load_scenario(args.scenario or default_scenario(), step=args.step, stop_time=args.stop)
+    results = solve_reference(scenario, rtol=args.rtol)
+    out = _out_dir(args, scenario)
+    path = results.write_csv(out / "reference.csv")
+    s = results.stats
+    print(f"wrote {path}")
+    print(f"{s['method']} at rtol {s['rtol']:g}: {s['nfev']} right-hand-side evaluations, wall {s['wall_time']:.2f} s")
+    return 0
+
+
+def cmd_build(args):
+    from .scenario import load_scenario, required_fmus
+    scenario = load_scenario(args.scenario or default_scenario())
+    for model, size in required_fmus(scenario):
+        print(build_fmu(model, size, args.fmu_dir, force=args.force))
+    return 0
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
+    commands = {"run": cmd_run, "reference": cmd_reference, "build": cmd_build}
+    try:
+        return commands[args.command](args)
+    except (InputError, SimulationError) as error:
+        print(f"hydrocosim: error: {error.args[0]}", file=sys.stderr)
+        return error.exit_code
+    except KeyboardInterrupt:
+        print("hydrocosim: interrupted; no results written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

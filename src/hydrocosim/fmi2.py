@@ -1,0 +1,107 @@
+"""FMI 2.0 co-simulation slaves through fmpy's FMU2Slave, with a logger that keeps each
+instance's messages and a clock on the time spent inside FMU calls."""
+import ctypes
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import calloc, free
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+class FmuArchive:
+    """An .fmu file unpacked once, from which any number of slaves are instantiated."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.model_description = read_model_description(str(self.path))
+        self._tmp = tempfile.mkdtemp(prefix="hydrocosim_fmu_")
+        self.unzip_dir = extract(str(self.path), unzipdir=self._tmp)
+        self.vrs = {v.name: v.valueReference for v in self.model_description.modelVariables}
+
+    def close(self):
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+class Slave:
+    """One instance of an FMU with batched real get/set and its own message log."""
+
+    def __init__(self, archive, name, logging_on=False):
+        md = archive.model_description
+        self.name = name
+        self.archive = archive
+        self.messages = []
+        self.fmu_time = 0.0
+        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=archive.unzip_dir,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self._callbacks = fmi2CallbackFunctions()
+        self._logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.logger = self._logger
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(ctypes.byref(self._callbacks))
+        except ImportError:  # older fmpy: messages arrive unformatted
+            pass
+        self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        self._alive = True
+
+    def _log(self, component, instance_name, status, category, message):
+        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        self.messages.append((STATUS[status] if 0 <= status < len(STATUS) else str(status), text))
+
+    def vr(self, names):
+        return [self.archive.vrs[n] for n in names]
+
+    def _timed(self, func, *args):
+        t0 = time.perf_counter()
+        try:
+            return func(*args)
+        finally:
+            self.fmu_time += time.perf_counter() - t0
+
+    def set_real(self, vrs, values):
+        self._timed(self._fmu.setReal, vrs, values)
+
+    def get_real(self, vrs):
+        return self._timed(self._fmu.getReal, vrs)
+
+    def set_integer(self, vrs, values):
+        self._timed(self._fmu.setInteger, vrs, values)
+
+    def initialize(self, start_time, stop_time, before_exit=None):
+        self._fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+        self._fmu.enterInitializationMode()
+        if before_exit:
+            before_exit()
+        self._fmu.exitInitializationMode()
+
+    def enter_initialization(self, start_time, stop_time):
+        self._fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+        self._fmu.enterInitializationMode()
+
+    def exit_initialization(self):
+        self._fmu.exitInitializationMode()
+
+    def do_step(self, t, h):
+        self._timed(self._fmu.doStep, t, h)
+
+    def last_error(self):
+        """The most recent message with status above OK, or the most recent message."""
+        bad = [m for s, m in self.messages if s != "OK"]
+        return bad[-1] if bad else (self.messages[-1][1] if self.messages else "no message logged")
+
+    def free(self):
+        if self._alive:
+            self._alive = False
+            try:
+                self._fmu.terminate()
+            except Exception:  # an FMU in an error state may refuse to terminate; free it anyway
+                pass
+            self._fmu.freeInstance()

@@ -1,0 +1,173 @@
+"""The variables of each FMU, declared once: name, causality, unit, default, description, bounds.
+
+The FMU classes declare their variables from here, the build writes the units into
+modelDescription.xml, the scenario loader checks names, types and ranges against it, the
+monolithic reference takes its defaults from it and the README tables are printed from it.
+Standard library only: it is bundled into the FMUs.
+"""
+import math
+
+# FMI 2.0 base-unit exponents of every unit used
+UNITS = {
+    "1": {}, "m": {"m": 1}, "m2": {"m": 2}, "m3": {"m": 3}, "s": {"s": 1}, "kg": {"kg": 1},
+    "rad": {"rad": 1}, "rad/s": {"rad": 1, "s": -1}, "rad/s2": {"rad": 1, "s": -2},
+    "m/s": {"m": 1, "s": -1}, "m/rad": {"m": 1, "rad": -1}, "m/s2": {"m": 1, "s": -2}, "m3/s": {"m": 3, "s": -1},
+    "Pa": {"kg": 1, "m": -1, "s": -2}, "N": {"kg": 1, "m": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2},
+    "kg.m2": {"kg": 1, "m": 2}, "kg/m3": {"kg": 1, "m": -3},
+}
+
+POSITIVE, NONNEGATIVE, FINITE = "positive", "non-negative", "finite"
+
+
+class Var:
+    """One FMU variable. check is POSITIVE, NONNEGATIVE, FINITE or a (low, high, text) range."""
+
+    def __init__(self, name, causality, unit="1", description="", start=0.0, type="Real",
+                 check=FINITE, depends=()):
+        self.name, self.causality, self.unit = name, causality, unit
+        self.description, self.start, self.type = description, start, type
+        self.check, self.depends = check, tuple(depends)
+
+    def violation(self, value):
+        """None if value is allowed, else a phrase saying what is allowed."""
+        if self.type == "Integer":
+            if isinstance(value, bool) or not isinstance(value, int):
+                return "an integer"
+        elif isinstance(value, bool) or not isinstance(value, (int, float)):
+            return "a number"
+        if not math.isfinite(value):
+            return "a finite number"
+        if self.check == POSITIVE and not value > 0:
+            return "a positive number"
+        if self.check == NONNEGATIVE and not value >= 0:
+            return "a non-negative number"
+        if isinstance(self.check, tuple):
+            low, high, text = self.check
+            if not (low(value) if callable(low) else value >= low) or not value <= high:
+                return text
+        return None
+
+
+def _vec(prefix, values, causality, unit, description, check=FINITE):
+    return [Var(f"{prefix}[{i + 1}]", causality, unit, f"{description}, component {'xyz'[i]}", v, check=check)
+            for i, v in enumerate(values)]
+
+
+MU_RANGE = (lambda v: v > 0, 1.0, "a number in (0, 1]")
+
+
+def cylinder_variables():
+    """HydraulicCylinder: one valve-controlled cylinder G_k (defaults: the paper's example, G1)."""
+    par = "parameter"
+    return (
+        _vec("a", (0.25, 0.0, 0.0), par, "m", "a_{k-1}: cylinder hinge on link k-1, frame k-1")
+        + _vec("L", (0.0, 0.0, 0.0), par, "m", "L_{k-1}: origin of joint k, frame k-1")
+        + _vec("b", (0.25, 0.0, 0.0), par, "m", "b_k: rod hinge on link k, frame k")
+        + _vec("rpy", (0.0, 0.0, 0.0), par, "rad", "joint-axis rotation C_k as roll-pitch-yaw")
+        + [
+            Var("d", par, "m", "d_k: hinge-to-hinge distance at mid-stroke", 0.395, check=POSITIVE),
+            Var("F1", par, "m2", "piston-side area", 3.14e-4, check=POSITIVE),
+            Var("F2", par, "m2", "rod-side annulus area", 2.34e-4, check=POSITIVE),
+            Var("V1", par, "m3", "piston chamber volume with its line at mid-stroke", 8.06e-5, check=POSITIVE),
+            Var("V2", par, "m3", "rod chamber volume with its line at mid-stroke", 7.28e-5, check=POSITIVE),
+            Var("mu", par, "1", "valve window discharge coefficient", 0.7, check=MU_RANGE),
+            Var("E", par, "Pa", "bulk modulus of the fluid", 1.3e9, check=POSITIVE),
+            Var("rho", par, "kg/m3", "density of the fluid", 800.0, check=POSITIVE),
+            Var("p_supply", par, "Pa", "supply pressure p_n", 1.5e6, check=POSITIVE),
+            Var("p_tank", par, "Pa", "tank pressure p_c", 1.0e5, check=NONNEGATIVE),
+            Var("p1_0", par, "Pa", "initial piston chamber pressure", 1.0e5, check=NONNEGATIVE),
+            Var("p2_0", par, "Pa", "initial rod chamber pressure", 1.0e5, check=NONNEGATIVE),
+            Var("tolerance", par, "1", "relative local error tolerance of the pressure integration (x p_supply)",
+                1e-10, check=POSITIVE),
+            Var("q", "input", "rad", "joint angle q_k"),
+            Var("qd", "input", "rad/s", "joint rate dq_k/dt"),
+            Var("u", "input", "m2", "signed valve opening: > 0 supply to piston chamber, < 0 to rod chamber"),
+            Var("Q", "output", "N.m", "generalized driving force Q_k = N_k s'_k", depends=("q",)),
+            Var("N", "output", "N", "rod force N_k = p1 F1 - p2 F2"),
+            Var("p1", "output", "Pa", "piston chamber pressure"),
+            Var("p2", "output", "Pa", "rod chamber pressure"),
+            Var("s", "output", "m", "rod displacement s_k, positive = extension", depends=("q",)),
+            Var("sd", "output", "m/s", "rod velocity s'_k(q) dq/dt", depends=("q", "qd")),
+            Var("s_prime", "output", "m/rad", "transfer function s'_k(q) = ds_k/dq_k", depends=("q",)),
+            Var("Qv1", "output", "m3/s", "valve flow into the piston chamber", depends=("u",)),
+            Var("Qv2", "output", "m3/s", "valve flow into the rod chamber", depends=("u",)),
+            Var("vol1", "output", "m3", "piston chamber volume V1 + F1 s", depends=("q",)),
+            Var("vol2", "output", "m3", "rod chamber volume V2 - F2 s", depends=("q",)),
+        ]
+    )
+
+
+PAPER_LINK = {"L": (0.8, 0.0, 0.0), "m": 6.0, "c": (0.4, 0.0, 0.0), "I": 0.32}
+PAPER_Q0 = (1.396, -0.524, -1.222)
+
+
+def mechanism_variables(n):
+    """Mechanism with n links (defaults: the paper's link data, L_0 = 0)."""
+    par = "parameter"
+    out = []
+    for k in range(1, n + 1):
+        lk = (0.0, 0.0, 0.0) if k == 1 else PAPER_LINK["L"]
+        out += [Var(f"L[{k},{j + 1}]", par, "m", f"L_{k - 1}: origin of joint {k} in frame {k - 1}, {'xyz'[j]}", lk[j])
+                for j in range(3)]
+        out += [Var(f"rpy[{k},{j + 1}]", par, "rad", f"joint {k} axis rotation C_{k} (roll-pitch-yaw), {'rpy'[j]}", 0.0)
+                for j in range(3)]
+        out.append(Var(f"m[{k}]", par, "kg", f"mass of link {k}", PAPER_LINK["m"], check=NONNEGATIVE))
+        out += [Var(f"c[{k},{j + 1}]", par, "m", f"centre of mass of link {k} in frame {k}, {'xyz'[j]}",
+                    PAPER_LINK["c"][j]) for j in range(3)]
+        for name in ("xx", "yy", "zz"):
+            out.append(Var(f"I{name}[{k}]", par, "kg.m2", f"central inertia I{name} of link {k}, frame {k}",
+                           PAPER_LINK["I"], check=NONNEGATIVE))
+        for name in ("xy", "xz", "yz"):
+            out.append(Var(f"I{name}[{k}]", par, "kg.m2", f"central product of inertia I{name} of link {k}", 0.0))
+        q0 = PAPER_Q0[k - 1] if n == 3 else 0.0
+        out.append(Var(f"q0[{k}]", par, "rad", f"initial angle of joint {k}", q0))
+        out.append(Var(f"qd0[{k}]", par, "rad/s", f"initial rate of joint {k}", 0.0))
+    out += _vec("g", (0.0, 0.0, -9.81), par, "m/s2", "gravity in the base frame (the example's plane is horizontal)")
+    out += _vec("tip", PAPER_LINK["L"], par, "m", f"end-effector point in frame {n}")
+    out.append(Var("tolerance", par, "1", "relative error tolerance of the state integration", 1e-10, check=POSITIVE))
+    out += [Var(f"Q[{k}]", "input", "N.m", f"generalized force on joint {k}") for k in range(1, n + 1)]
+    out += [Var(f"q[{k}]", "output", "rad", f"angle of joint {k}") for k in range(1, n + 1)]
+    out += [Var(f"qd[{k}]", "output", "rad/s", f"rate of joint {k}") for k in range(1, n + 1)]
+    out += [Var(f"qdd[{k}]", "output", "rad/s2", f"acceleration of joint {k}",
+                depends=tuple(f"Q[{j}]" for j in range(1, n + 1))) for k in range(1, n + 1)]
+    out += _vec("p_tip", (0.0, 0.0, 0.0), "output", "m", "end-effector position in the base frame")
+    out.append(Var("E_kin", "output", "J", "kinetic energy of the links"))
+    return out
+
+
+TRIANGULAR, TABLE = 1, 2
+
+
+def valve_program_variables(n, table_size):
+    """ValveProgram with n channels: the paper's triangular program or a piecewise-linear table."""
+    par = "parameter"
+    out = [
+        Var("program", par, "1", "1: triangular u = U tri(t/tau) (paper), 2: piecewise-linear table",
+            TRIANGULAR, type="Integer", check=(1, 2, "1 (triangular) or 2 (table)")),
+        Var("U", par, "m2", "peak opening U of the triangular program", 1e-6),
+        Var("tau", par, "s", "duration tau of the triangular program", 2.0, check=POSITIVE),
+        Var("table_n", par, "1", f"number of table points used (1..{table_size})", 1, type="Integer",
+            check=(1, table_size, f"an integer from 1 to {table_size}")),
+    ]
+    signs = (1.0, -1.0, -1.0) if n == 3 else (1.0,) * n
+    out += [Var(f"sign[{k}]", par, "1", f"factor on channel {k}", signs[k - 1]) for k in range(1, n + 1)]
+    out += [Var(f"table_t[{i}]", par, "s", f"time of table point {i}", float(i - 1)) for i in range(1, table_size + 1)]
+    out += [Var(f"table_u[{k},{i}]", par, "m2", f"opening of channel {k} at table point {i}", 0.0)
+            for k in range(1, n + 1) for i in range(1, table_size + 1)]
+    out += [Var(f"u[{k}]", "output", "m2", f"signed valve opening of channel {k}") for k in range(1, n + 1)]
+    return out
+
+
+TABLE_SIZE = 32
+
+MODELS = {
+    "HydraulicCylinder": {"size_key": None, "variables": lambda size: cylinder_variables()},
+    "Mechanism": {"size_key": "links", "variables": mechanism_variables},
+    "ValveProgram": {"size_key": "channels", "variables": lambda size: valve_program_variables(size, TABLE_SIZE)},
+}
+
+
+def model_identifier(model, size=None):
+    """FMU model identifier: the model name, with the build-time size appended (Mechanism3)."""
+    return model if size is None else f"{model}{size}"

@@ -1,0 +1,99 @@
+"""Chamber flow balance of a valve-controlled cylinder (paper eqs. 4, 5 with MODEL.md signs).
+
+Index 1 is the piston (cap) chamber, index 2 the rod chamber. One 4/3 valve with a signed
+opening u covers both of the paper's cases: u > 0 connects supply to chamber 1 and chamber 2
+to tank (eq. 4), u < 0 the reverse (eq. 5), |u| being the window area.
+"""
+import math
+
+
+def signed_sqrt(x):
+    """sign(x) sqrt(|x|), the orifice law's pressure dependence."""
+    return math.sqrt(x) if x >= 0.0 else -math.sqrt(-x)
+
+
+def orifice_flow(area, p_up, p_down, mu, rho):
+    """q = mu A sqrt(2 |p_up - p_down| / rho) sign(p_up - p_down): turbulent orifice flow."""
+    return mu * area * math.sqrt(2.0 / rho) * signed_sqrt(p_up - p_down)
+
+
+def valve_sources(u, p_supply, p_tank):
+    """Pressures that the valve connects to chambers 1 and 2 for the sign of u (eqs. 4, 5)."""
+    return (p_supply, p_tank) if u >= 0.0 else (p_tank, p_supply)
+
+
+def valve_flows(u, p1, p2, p_supply, p_tank, mu, rho):
+    """(Qin_1, Qin_2): net valve flows into the two chambers for a signed opening u (eqs. 4, 5)."""
+    src1, src2 = valve_sources(u, p_supply, p_tank)
+    area = abs(u)
+    return orifice_flow(area, src1, p1, mu, rho), orifice_flow(area, src2, p2, mu, rho)
+
+
+def chamber_volumes(s, v1, v2, f1, f2):
+    """(V1 + F1 s, V2 - F2 s): the chamber volumes at rod displacement s."""
+    return v1 + f1 * s, v2 - f2 * s
+
+
+def pressure_rates(p1, p2, s, sd, u, par):
+    """(dp1/dt, dp2/dt) from the flow balance with compressibility (eqs. 4, 5, MODEL.md signs).
+
+    par holds F1, F2, V1, V2, mu, E, rho, p_supply, p_tank (a CylinderParameters).
+    """
+    q1, q2 = valve_flows(u, p1, p2, par.p_supply, par.p_tank, par.mu, par.rho)
+    vol1, vol2 = chamber_volumes(s, par.V1, par.V2, par.F1, par.F2)
+    return par.E / vol1 * (q1 - par.F1 * sd), par.E / vol2 * (q2 + par.F2 * sd)
+
+
+def implicit_orifice_stage(rhs, beta, rate, k, p_src, w):
+    """Solve p - beta*rate*(k sign(p_src-p) sqrt|p_src-p| + w) = rhs for p in closed form.
+
+    This is one implicit stage of dp/dt = rate (Qin(p) + w) with Qin the orifice flow from a
+    source at p_src (k = mu A sqrt(2/rho) >= 0). With y = sign(x) sqrt|x|, x = p_src - p,
+    the stage is y|y| + b y = c, monotone in y, so no Newton iteration is needed even where
+    the square root has an infinite slope (x = 0).
+    """
+    b = beta * rate * k
+    c = p_src - rhs - beta * rate * w
+    if b == 0.0:
+        return p_src - c
+    y = 2.0 * c / (b + math.sqrt(b * b + 4.0 * abs(c)))
+    return p_src - y * abs(y)
+
+
+_GAMMA = 2.0 - math.sqrt(2.0)
+
+
+def tr_bdf2_step(p, h, rate, k, p_src, w):
+    """One TR-BDF2 step (L-stable, 2nd order) of dp/dt = rate (k sqrt-law(p_src - p) + w)."""
+    g = _GAMMA
+    f0 = rate * (k * signed_sqrt(p_src - p) + w)
+    pg = implicit_orifice_stage(p + 0.5 * g * h * f0, 0.5 * g * h, rate, k, p_src, w)
+    rhs = (pg - (1.0 - g) ** 2 * p) / (g * (2.0 - g))
+    return implicit_orifice_stage(rhs, (1.0 - g) / (2.0 - g) * h, rate, k, p_src, w)
+
+
+def integrate_chamber(p, h, rate, k, p_src, w, atol, substep=None):
+    """Advance one chamber's pressure over h with held inputs by adaptive TR-BDF2.
+
+    The local error is estimated by step doubling; returns (p, last accepted substep, substeps).
+    """
+    t = 0.0
+    dt = h if substep is None else min(substep, h)
+    count = 0
+    while t < h:
+        dt = min(dt, h - t)
+        full = tr_bdf2_step(p, dt, rate, k, p_src, w)
+        half = tr_bdf2_step(p, 0.5 * dt, rate, k, p_src, w)
+        half = tr_bdf2_step(half, 0.5 * dt, rate, k, p_src, w)
+        err = abs(half - full) / 3.0
+        if err <= atol or dt <= h * 1e-12:
+            t += dt
+            p = half
+            count += 1
+            factor = 2.0 if err == 0.0 else min(2.0, max(0.2, 0.9 * (atol / err) ** (1.0 / 3.0)))
+            dt *= factor
+        else:
+            dt *= max(0.1, 0.9 * (atol / err) ** (1.0 / 3.0))
+        if count > 100000:
+            raise ArithmeticError("chamber pressure integration did not converge")
+    return p, dt, count

@@ -1,0 +1,92 @@
+"""Joint frames and the cylinder's transfer functions (paper eqs. 1, 2, 3, 6; MODEL.md signs).
+
+Convention: q_k is a right-handed rotation of link k about Z_k. R_k(q) = C_k R_z(q) maps
+frame-k coordinates into frame k-1; T_k(q) = R_k(q)^T (paper's T_k) maps k-1 into k.
+"""
+import math
+
+from .linalg import cross, dot, matmul, matvec, norm, sub, transpose
+
+IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def rot_z(q):
+    """R_z(q): rotation by q about Z."""
+    c, s = math.cos(q), math.sin(q)
+    return ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))
+
+
+def rpy_matrix(rpy):
+    """Constant joint-axis rotation C_k from roll-pitch-yaw angles (URDF: R_z(y) R_y(p) R_x(r))."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
+
+
+def joint_rotation(q, c=IDENTITY):
+    """R_k(q) = C_k R_z(q): frame k to frame k-1 (the transpose of the paper's T_k)."""
+    return matmul(c, rot_z(q))
+
+
+def joint_transform(q, c=IDENTITY):
+    """T_k(q) = R_z(q)^T C_k^T: maps coordinates from frame k-1 into frame k (MODEL.md)."""
+    return transpose(joint_rotation(q, c))
+
+
+def joint_transform_derivative(q, c=IDENTITY):
+    """T'_k(q) = dT_k/dq = R_z'(q)^T C_k^T."""
+    cq, sq = math.cos(q), math.sin(q)
+    dz = ((-sq, -cq, 0.0), (cq, -sq, 0.0), (0.0, 0.0, 0.0))
+    return transpose(matmul(c, dz))
+
+
+def hinge_vector(q, a, L, b, c=IDENTITY):
+    """r_k(q) = b_k - T_k(q) (a_{k-1} - L_{k-1}): cylinder hinge to rod hinge, in frame k (eq. 1)."""
+    return sub(b, matvec(joint_transform(q, c), sub(a, L)))
+
+
+def rod_displacement(q, a, L, b, d, c=IDENTITY):
+    """s_k(q) = |r_k(q)| - d_k, positive for extension (eq. 6)."""
+    return norm(hinge_vector(q, a, L, b, c)) - d
+
+
+def transfer_function(q, a, L, b, c=IDENTITY):
+    """s'_k(q) = -r_k . [T'_k(q)(a_{k-1} - L_{k-1})] / |r_k| (eq. 6 with the sign of MODEL.md)."""
+    w = sub(a, L)
+    r = sub(b, matvec(joint_transform(q, c), w))
+    length = norm(r)
+    if length == 0.0:
+        raise ValueError("cylinder hinges coincide: |r_k| = 0")
+    return -dot(r, matvec(joint_transform_derivative(q, c), w)) / length
+
+
+def cylinder_kinematics(q, a, L, b, d, c=IDENTITY):
+    """(s_k, s'_k) together, sharing one evaluation of r_k (eq. 6)."""
+    w = sub(a, L)
+    r = sub(b, matvec(joint_transform(q, c), w))
+    length = norm(r)
+    if length == 0.0:
+        raise ValueError("cylinder hinges coincide: |r_k| = 0")
+    return length - d, -dot(r, matvec(joint_transform_derivative(q, c), w)) / length
+
+
+def rod_force(p1, p2, f1, f2):
+    """N_k = p1 F1 - p2 F2: rod force, positive when it pushes link k away from link k-1 (eq. 3)."""
+    return p1 * f1 - p2 * f2
+
+
+def generalized_force(n, s_prime):
+    """Q_k = N_k s'_k: the driving torque on q_k, by virtual work (eq. 2 as restated in MODEL.md)."""
+    return n * s_prime
+
+
+def generalized_force_moment(q, n, a, L, b, c=IDENTITY):
+    """Q_k = N_k [T_k(a - L) x b_k] . k / |r_k|: the paper's eq. 2, the moment of the rod force."""
+    w = matvec(joint_transform(q, c), sub(a, L))
+    r = sub(b, w)
+    return n * cross(w, b)[2] / norm(r)
+

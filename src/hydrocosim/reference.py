@@ -1,0 +1,203 @@
+"""The monolithic reference: the same physics core assembled into one ODE system and solved by
+scipy's stiff Radau IIA method, from the same scenario file, writing the same column names.
+
+It is the yardstick of every coupling test: no communication step, no held inputs.
+"""
+import math
+import time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .errors import InputError
+from .interfaces import TABLE
+from .physics import dynamics as dyn
+from .physics import hydraulics as hyd
+from .physics import kinematics as kin
+from .physics.programs import table_program, triangular_program
+from .results import Results
+
+
+class CylinderParameters:
+    """The parameters of one cylinder as attributes, with its geometry."""
+
+    def __init__(self, inst):
+        p = inst.parameter
+        for name in ("d", "F1", "F2", "V1", "V2", "mu", "E", "rho", "p_supply", "p_tank", "p1_0", "p2_0"):
+            setattr(self, name, p(name))
+        vec = lambda n: tuple(p(f"{n}[{i}]") for i in (1, 2, 3))  # noqa: E731
+        self.a, self.L, self.b = vec("a"), vec("L"), vec("b")
+        self.C = kin.rpy_matrix(vec("rpy"))
+
+    def kinematics(self, q):
+        return kin.cylinder_kinematics(q, self.a, self.L, self.b, self.d, self.C)
+
+
+def chain_of(inst):
+    """The dyn.Chain and gravity of a Mechanism instance."""
+    p, n = inst.parameter, inst.size
+    vec = lambda n_, k: tuple(p(f"{n_}[{k},{j}]") for j in (1, 2, 3))  # noqa: E731
+    inertias = []
+    for k in range(1, n + 1):
+        xx, yy, zz = p(f"Ixx[{k}]"), p(f"Iyy[{k}]"), p(f"Izz[{k}]")
+        xy, xz, yz = p(f"Ixy[{k}]"), p(f"Ixz[{k}]"), p(f"Iyz[{k}]")
+        inertias.append(((xx, xy, xz), (xy, yy, yz), (xz, yz, zz)))
+    chain = dyn.Chain([vec("L", k) for k in range(1, n + 1)], [p(f"m[{k}]") for k in range(1, n + 1)],
+                      [vec("c", k) for k in range(1, n + 1)], inertias,
+                      [kin.rpy_matrix(vec("rpy", k)) for k in range(1, n + 1)],
+                      tuple(p(f"tip[{j}]") for j in (1, 2, 3)))
+    return chain, tuple(p(f"g[{j}]") for j in (1, 2, 3))
+
+
+def program_of(inst):
+    """(u(t) per channel as functions, the times where u has a kink)."""
+    p, n = inst.parameter, inst.size
+    signs = [p(f"sign[{k}]") for k in range(1, n + 1)]
+    if int(p("program")) == TABLE:
+        m = int(p("table_n"))
+        times = [p(f"table_t[{i}]") for i in range(1, m + 1)]
+        tables = [[p(f"table_u[{k},{i}]") for i in range(1, m + 1)] for k in range(1, n + 1)]
+        return [lambda t, s=s, v=v: s * table_program(t, times, v) for s, v in zip(signs, tables)], times
+    amp, tau = p("U"), p("tau")
+    return [lambda t, s=s: s * triangular_program(t, amp, tau) for s in signs], [0.5 * tau, tau]
+
+
+class MonolithicModel:
+    """A Mechanism, the cylinders on its joints and their valve sources as one ODE x' = f(t, x)."""
+
+    def __init__(self, scenario):
+        self.scenario = scenario
+        fail = lambda msg: InputError(f"{scenario.path}: reference: {msg}")  # noqa: E731
+        mechs = [i for i in scenario.instances.values() if i.model == "Mechanism"]
+        others = [i for i in scenario.instances.values() if i.model not in ("Mechanism", "HydraulicCylinder",
+                                                                             "ValveProgram")]
+        if len(mechs) != 1 or others:
+            raise fail("the monolithic reference needs exactly one Mechanism and only built-in FMUs")
+        self.mech = mechs[0]
+        self.chain, self.gravity = chain_of(self.mech)
+        n = self.chain.n
+        feeds = {c.dst: c.src for c in scenario.connections}
+        self.programs, self.breaks = {}, set()
+        for inst in scenario.instances.values():
+            if inst.model == "ValveProgram":
+                funcs, kinks = program_of(inst)
+                self.programs[inst.name] = funcs
+                self.breaks.update(kinks)
+        self.cylinders = []  # (name, parameters, joint index, u(t))
+        joint_of = {}
+        for inst in scenario.instances.values():
+            if inst.model != "HydraulicCylinder":
+                continue
+            srcq, srcqd = feeds.get((inst.name, "q")), feeds.get((inst.name, "qd"))
+            if not (srcq and srcqd and srcq[0] == srcqd[0] == self.mech.name
+                    and srcq[1][1:] == srcqd[1][2:] and srcq[1].startswith("q[")):
+                raise fail(f"{inst.name}.q and .qd must come from one joint's q[k] and qd[k] of {self.mech.name}")
+            k = int(srcq[1][2:-1]) - 1
+            srcu = feeds.get((inst.name, "u"))
+            if srcu is None:
+                u_value = inst.inputs["u"]
+                u = lambda t, v=u_value: v  # noqa: E731
+            elif srcu[0] in self.programs:
+                u = self.programs[srcu[0]][int(srcu[1][2:-1]) - 1]
+            else:
+                raise fail(f"{inst.name}.u must come from a ValveProgram or be a fixed input")
+            self.cylinders.append((inst.name, CylinderParameters(inst), k, u))
+            joint_of[inst.name] = k
+        self.fixed_torque = [0.0] * n
+        for k in range(1, n + 1):
+            src = feeds.get((self.mech.name, f"Q[{k}]"))
+            if src is None:
+                self.fixed_torque[k - 1] = self.mech.inputs[f"Q[{k}]"]
+            elif src[1] != "Q" or joint_of.get(src[0]) != k - 1:
+                raise fail(f"{self.mech.name}.Q[{k}] must come from the cylinder on joint {k} or be fixed")
+
+    def initial_state(self):
+        p = self.mech.parameter
+        n = self.chain.n
+        x = [p(f"q0[{k}]") for k in range(1, n + 1)] + [p(f"qd0[{k}]") for k in range(1, n + 1)]
+        for _, par, _, _ in self.cylinders:
+            x += [par.p1_0, par.p2_0]
+        return np.array(x)
+
+    def rhs(self, t, x):
+        """x' = f(t, x): eq. 7 for the links, eqs. 4-5 for the chambers, coupled through Q = N s'."""
+        n = self.chain.n
+        q, qd = list(x[:n]), list(x[n:2 * n])
+        tau = list(self.fixed_torque)
+        dp = []
+        for j, (_, par, k, u) in enumerate(self.cylinders):
+            p1, p2 = x[2 * n + 2 * j], x[2 * n + 2 * j + 1]
+            s, sp = par.kinematics(q[k])
+            tau[k] += kin.generalized_force(kin.rod_force(p1, p2, par.F1, par.F2), sp)
+            dp += hyd.pressure_rates(p1, p2, s, sp * qd[k], u(t), par)
+        qdd = dyn.forward_dynamics(self.chain, q, qd, tau, self.gravity)
+        return np.array(qd + qdd + dp)
+
+    def outputs(self, t, x):
+        """Every output variable of every instance, by '<instance>.<variable>', at state x."""
+        n = self.chain.n
+        q, qd = list(x[:n]), list(x[n:2 * n])
+        out, tau = {}, list(self.fixed_torque)
+        for j, (name, par, k, u) in enumerate(self.cylinders):
+            p1, p2 = x[2 * n + 2 * j], x[2 * n + 2 * j + 1]
+            s, sp = par.kinematics(q[k])
+            nk = kin.rod_force(p1, p2, par.F1, par.F2)
+            qk = kin.generalized_force(nk, sp)
+            tau[k] += qk
+            v1, v2 = hyd.chamber_volumes(s, par.V1, par.V2, par.F1, par.F2)
+            f1, f2 = hyd.valve_flows(u(t), p1, p2, par.p_supply, par.p_tank, par.mu, par.rho)
+            out.update({f"{name}.Q": qk, f"{name}.N": nk, f"{name}.p1": p1, f"{name}.p2": p2,
+                        f"{name}.s": s, f"{name}.sd": sp * qd[k], f"{name}.s_prime": sp,
+                        f"{name}.Qv1": f1, f"{name}.Qv2": f2, f"{name}.vol1": v1, f"{name}.vol2": v2})
+        qdd = dyn.forward_dynamics(self.chain, q, qd, tau, self.gravity)
+        m = self.mech.name
+        for k in range(n):
+            out[f"{m}.q[{k + 1}]"], out[f"{m}.qd[{k + 1}]"], out[f"{m}.qdd[{k + 1}]"] = q[k], qd[k], qdd[k]
+        for j, v in enumerate(dyn.tip_position(self.chain, q)):
+            out[f"{m}.p_tip[{j + 1}]"] = v
+        out[f"{m}.E_kin"] = dyn.kinetic_energy(self.chain, q, qd)
+        for name, funcs in self.programs.items():
+            for k, f in enumerate(funcs):
+                out[f"{name}.u[{k + 1}]"] = f(t)
+        return out
+
+    def tolerances(self, rtol):
+        """Absolute tolerances: rtol in rad and rad/s for the links, rtol x p_supply for the pressures."""
+        n = self.chain.n
+        atol = [rtol] * (2 * n)
+        for _, par, _, _ in self.cylinders:
+            atol += [rtol * par.p_supply] * 2
+        return np.array(atol)
+
+
+def solve_reference(scenario, rtol=None, method=None, times=None):
+    """Solve the scenario monolithically; results on the co-simulation's time grid unless times given."""
+    model = MonolithicModel(scenario)
+    st = scenario.settings
+    rtol = rtol or scenario.reference.get("rtol", 1e-10)
+    method = method or scenario.reference.get("method", "Radau")
+    if times is None:
+        n_steps = max(1, int(np.ceil((st.stop_time - st.start_time) / st.step - 1e-9)))
+        times = np.minimum(st.start_time + st.step * np.arange(n_steps + 1), st.stop_time)
+    times = np.asarray(times, dtype=float)
+    cuts = sorted({st.start_time, st.stop_time} | {b for b in model.breaks if st.start_time < b < st.stop_time})
+    x = model.initial_state()
+    atol = model.tolerances(rtol)
+    states = np.empty((len(times), len(x)))
+    wall0 = time.perf_counter()
+    nfev = 0
+    for a, b in zip(cuts[:-1], cuts[1:]):  # integrate between the kinks of the valve programs
+        sol = solve_ivp(model.rhs, (a, b), x, method=method, rtol=rtol, atol=atol, dense_output=True)
+        if not sol.success:
+            raise ArithmeticError(f"reference solver failed on [{a}, {b}]: {sol.message}")
+        nfev += sol.nfev
+        mask = (times >= a) & (times <= b)
+        states[mask] = sol.sol(times[mask]).T
+        x = sol.y[:, -1]
+    wall = time.perf_counter() - wall0
+    names = [f"{i}.{v}" for i, v in scenario.record]
+    values = np.empty((len(times), len(names)))
+    for r, (t, xs) in enumerate(zip(times, states)):
+        out = model.outputs(t, xs)
+        values[r] = [out.get(name, math.nan) for name in names]
+    return Results(times, names, values, {"wall_time": wall, "nfev": nfev, "rtol": rtol, "method": method})
