@@ -80,8 +80,9 @@ def cmd_run(args):
     scenario = load_scenario(args.scenario or default_scenario(), step=args.step, stop_time=args.stop,
                              algorithm=args.algorithm, extrapolation=args.extrapolation)
     out = _out_dir(args, scenario)
-    for stale in ("results.csv", "results.partial.csv"):
-        (out / stale).unlink(missing_ok=True)
+    stale = [out / "results.csv", out / "results.partial.csv"] + (list(out.glob("fig[34]_*.png")) if out.is_dir() else [])
+    for path in stale:  # nothing of an earlier run may pass for this run's output
+        path.unlink(missing_ok=True)
     update, close = _progress(not args.no_progress)
     try:
         results = co_simulate(scenario, fmu_dir=args.fmu_dir, progress=update)

@@ -31,7 +31,7 @@ class FmuArchive:
 class Slave:
     """One instance of an FMU with batched real get/set and its own message log."""
 
-    def __init__(self, archive, name, logging_on=False):
+    def __init__(self, archive, name, logging_on=True):
         md = archive.model_description
         self.name = name
         self.archive = archive

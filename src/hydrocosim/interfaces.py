@@ -171,3 +171,35 @@ MODELS = {
 def model_identifier(model, size=None):
     """FMU model identifier: the model name, with the build-time size appended (Mechanism3)."""
     return model if size is None else f"{model}{size}"
+
+
+def markdown_table(variables):
+    """The variables as a Markdown table, arrays folded into one row (x[1..3], L[k,1..3])."""
+    import re
+    groups = {}
+    for var in variables:
+        base = var.name.split("[")[0]
+        groups.setdefault((base, var.causality), []).append(var)
+    rows = ["| variable | causality | unit | default | description |", "|---|---|---|---|---|"]
+    for (base, causality), members in groups.items():
+        first = members[0]
+        indices = [tuple(int(i) for i in re.findall(r"\d+", v.name[len(base):])) for v in members]
+        if not indices[0]:
+            name = base
+        elif len(indices[0]) == 1:
+            name = f"{base}[1..{max(i[0] for i in indices)}]"
+        else:
+            name = f"{base}[1..{max(i[0] for i in indices)},1..{max(i[1] for i in indices)}]"
+        text = re.sub(r",? (component )?[xyzrp]$", "", first.description)
+        text = re.sub(r"\b(joint|link|channel|point) 1\b", r"\1 k", text) if len(members) > 1 else text
+        text = text.replace("frame 1", "frame k").replace("C_1", "C_k").replace("L_0", "L_{k-1}").replace(
+            "frame 0", "frame k-1") if len(members) > 1 else text
+        starts = [f"{v.start:g}" for v in members]
+        if causality == "output":
+            default = ""
+        elif len(set(starts)) == 1:
+            default = starts[0]
+        else:
+            default = "(" + ", ".join(starts[:9]) + (", ..." if len(starts) > 9 else "") + ")"
+        rows.append(f"| `{name}` | {causality} | {first.unit} | {default} | {text} |")
+    return "\n".join(rows)

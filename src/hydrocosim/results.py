@@ -33,6 +33,9 @@ class Results:
             with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
                 f.write(",".join(["time"] + self.names) + "\n")
                 np.savetxt(f, data, delimiter=",", fmt="%.17g")
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

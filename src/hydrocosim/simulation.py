@@ -65,7 +65,7 @@ def propagation_levels(scenario):
 class Master:
     """Loads the scenario's FMUs, initializes them and steps them to the stop time."""
 
-    def __init__(self, scenario, fmu_dir=DEFAULT_FMU_DIR, logging_on=False):
+    def __init__(self, scenario, fmu_dir=DEFAULT_FMU_DIR, logging_on=True):
         self.scenario = scenario
         self.archives, self.slaves = {}, {}
         self.levels = propagation_levels(scenario)

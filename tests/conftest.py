@@ -1,0 +1,26 @@
+import shutil
+from pathlib import Path
+
+import pytest
+
+from hydrocosim.build import build_fmu
+
+ROOT = Path(__file__).resolve().parents[1]
+SEED = ROOT / "scenarios" / "seed_three_link.toml"
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory):
+    """The FMUs built once per test session into a private folder."""
+    out = tmp_path_factory.mktemp("fmus")
+    for model, size in (("HydraulicCylinder", None), ("Mechanism", 3), ("ValveProgram", 3)):
+        build_fmu(model, size, out)
+    return out
+
+
+@pytest.fixture
+def seed_copy(tmp_path):
+    """A writable copy of the seed scenario, to mutate."""
+    path = tmp_path / "seed.toml"
+    shutil.copy(SEED, path)
+    return path

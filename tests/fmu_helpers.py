@@ -1,0 +1,41 @@
+"""Drive one FMU by itself through the project's fmpy wrapper."""
+from hydrocosim.fmi2 import FmuArchive, Slave
+
+
+class Single:
+    """One slave with name-based get/set, initialized with the given parameters."""
+
+    def __init__(self, path, parameters=None, inputs=None, name="unit"):
+        self.archive = FmuArchive(path)
+        self.slave = Slave(self.archive, name)
+        self.slave.enter_initialization(0.0, None)
+        values = dict(parameters or {}, **(inputs or {}))
+        reals = {k: v for k, v in values.items() if isinstance(v, float)}
+        ints = {k: v for k, v in values.items() if isinstance(v, int)}
+        if reals:
+            self.slave.set_real(self.slave.vr(list(reals)), list(reals.values()))
+        if ints:
+            self.slave.set_integer(self.slave.vr(list(ints)), list(ints.values()))
+        self.slave.exit_initialization()
+        self.time = 0.0
+
+    def set(self, values):
+        self.slave.set_real(self.slave.vr(list(values)), [float(v) for v in values.values()])
+
+    def get(self, *names):
+        out = self.slave.get_real(self.slave.vr(list(names)))
+        return out[0] if len(names) == 1 else out
+
+    def step(self, h):
+        self.slave.do_step(self.time, h)
+        self.time += h
+
+    def close(self):
+        self.slave.free()
+        self.archive.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
