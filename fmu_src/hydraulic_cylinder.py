@@ -3,10 +3,10 @@ import math
 
 from pythonfmu import Fmi2Slave
 
-from _fmu_common import declare, fail, inputs_finite, to_xml_with_units, vector
-from hydrocosim.interfaces import cylinder_variables
-from hydrocosim.physics import hydraulics as hyd
-from hydrocosim.physics import kinematics as kin
+from hydrocosim_fmu_common import declare, fail, inputs_finite, to_xml_with_units, vector
+from hydrocosim_fmu_core.interfaces import cylinder_variables
+from hydrocosim_fmu_core.physics import hydraulics as hyd
+from hydrocosim_fmu_core.physics import kinematics as kin
 
 
 class HydraulicCylinder(Fmi2Slave):
@@ -41,7 +41,10 @@ class HydraulicCylinder(Fmi2Slave):
 
     def compute_outputs(self):
         v = self.v
-        s, sp = self.kinematics()
+        try:
+            s, sp = self.kinematics()
+        except ValueError:  # hinges coincide at this q: no force direction; doStep refuses such a q
+            s, sp = -v["d"], 0.0
         v["s"], v["s_prime"], v["sd"] = s, sp, sp * v["qd"]
         v["p1"], v["p2"] = self.p1, self.p2
         v["N"] = kin.rod_force(self.p1, self.p2, v["F1"], v["F2"])
@@ -55,7 +58,10 @@ class HydraulicCylinder(Fmi2Slave):
         bad = inputs_finite(self)
         if bad:
             return fail(self, current_time, f"input {', '.join(bad)} is not finite")
-        s, sp = self.kinematics()
+        try:
+            s, sp = self.kinematics()
+        except ValueError as error:
+            return fail(self, current_time, f"{error} at q = {v['q']:.6g} rad")
         sd = sp * v["qd"]
         vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
         if vol1 <= 0.0 or vol2 <= 0.0:

@@ -7,11 +7,11 @@ import math
 
 from pythonfmu import Fmi2Slave
 
-from _fmu_common import declare, fail, inputs_finite, to_xml_with_units, vector
-from hydrocosim.interfaces import mechanism_variables
-from hydrocosim.physics import dynamics as dyn
-from hydrocosim.physics.integrators import integrate_dopri
-from hydrocosim.physics.kinematics import rpy_matrix
+from hydrocosim_fmu_common import declare, fail, inputs_finite, to_xml_with_units, vector
+from hydrocosim_fmu_core.interfaces import mechanism_variables
+from hydrocosim_fmu_core.physics import dynamics as dyn
+from hydrocosim_fmu_core.physics.integrators import integrate_dopri
+from hydrocosim_fmu_core.physics.kinematics import rpy_matrix
 
 
 class Mechanism(Fmi2Slave):

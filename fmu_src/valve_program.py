@@ -4,9 +4,9 @@ The number of channels is fixed when the FMU is built (subclass ValveProgramN, s
 """
 from pythonfmu import Fmi2Slave
 
-from _fmu_common import declare, to_xml_with_units
-from hydrocosim.interfaces import TABLE, TABLE_SIZE, valve_program_variables
-from hydrocosim.physics.programs import table_program, triangular_program
+from hydrocosim_fmu_common import declare, to_xml_with_units
+from hydrocosim_fmu_core.interfaces import TABLE, TABLE_SIZE, valve_program_variables
+from hydrocosim_fmu_core.physics.programs import table_program, triangular_program
 
 
 class ValveProgram(Fmi2Slave):

@@ -33,8 +33,9 @@ def test_fmu_validates_with_units_and_descriptions(tmp_path_factory, fmu_dir, mo
         if real is not None:
             assert real.get("unit") in units, var.get("name")
     # the physics core travels inside the FMU, so that it runs with a bare Python runtime
-    assert "resources/hydrocosim/physics/dynamics.py" in names
-    assert "resources/hydrocosim/physics/hydraulics.py" in names
+    assert "resources/hydrocosim_fmu_core/physics/dynamics.py" in names
+    assert "resources/hydrocosim_fmu_core/physics/hydraulics.py" in names
+    assert not any(n.startswith("resources/hydrocosim/") for n in names)  # never shadows the package
 
 
 def test_structured_names_and_size(fmu_dir):
@@ -50,7 +51,7 @@ def test_fmu_runtime_imports_only_the_standard_library(fmu_dir):
     """The bundled sources import nothing outside the standard library, pythonfmu and themselves."""
     import ast
     import sys
-    allowed = set(sys.stdlib_module_names) | {"pythonfmu", "hydrocosim", "_fmu_common"}
+    allowed = set(sys.stdlib_module_names) | {"pythonfmu", "hydrocosim_fmu_core", "hydrocosim_fmu_common"}
     for model, size in MODELS:
         with zipfile.ZipFile(build_fmu(model, size, fmu_dir)) as z:
             for name in z.namelist():

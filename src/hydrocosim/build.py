@@ -12,11 +12,16 @@ from pathlib import Path
 import pythonfmu
 from pythonfmu.builder import FmuBuilder
 
-from . import interfaces
+from . import __version__, interfaces
 from .errors import InputError
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 DEFAULT_FMU_DIR = Path("build") / "fmus"
+
+# the core travels under its own name: a host that imports the FMUs before hydrocosim itself (libcosim,
+# a C host) must not see a partial `hydrocosim` package on sys.path
+CORE_PACKAGE = "hydrocosim_fmu_core"
+COMMON = "hydrocosim_fmu_common"
 
 SCRIPTS = {"HydraulicCylinder": "hydraulic_cylinder.py", "Mechanism": "mechanism.py",
            "ValveProgram": "valve_program.py"}
@@ -27,7 +32,7 @@ SIZE_ATTRIBUTE = {"Mechanism": "n_links", "ValveProgram": "n_channels"}
 def fmu_source_dir():
     """fmu_src/: inside the installed package (wheel) or at the top of the source tree."""
     for candidate in (PACKAGE_DIR / "fmu_src", PACKAGE_DIR.parents[1] / "fmu_src"):
-        if (candidate / "_fmu_common.py").is_file():
+        if (candidate / f"{COMMON}.py").is_file():
             return candidate
     raise InputError("FMU sources (fmu_src/) not found: install hydrocosim from its source tree")
 
@@ -35,16 +40,22 @@ def fmu_source_dir():
 def _stage(model, size, stage):
     """Copy what the FMU needs into stage; returns (script path, project file paths)."""
     src = fmu_source_dir()
-    pkg = stage / "hydrocosim"
+    pkg = stage / CORE_PACKAGE
     (pkg / "physics").mkdir(parents=True)
-    shutil.copy2(PACKAGE_DIR / "__init__.py", pkg)
     shutil.copy2(PACKAGE_DIR / "interfaces.py", pkg)
+    modules = []
     for f in sorted((PACKAGE_DIR / "physics").glob("*.py")):
         shutil.copy2(f, pkg / "physics")
-    shutil.copy2(src / "_fmu_common.py", stage)
+        modules += [f.stem] if f.stem != "__init__" else []
+    # import everything at once: the package is cached by name for the whole process, and another
+    # FMU's resources folder, where it was found first, may be gone when a submodule is wanted
+    (pkg / "__init__.py").write_text(f'"""hydrocosim {__version__}: the physics core and interfaces, bundled."""\n'
+                                     f"from . import interfaces  # noqa: F401\n"
+                                     f"from .physics import {', '.join(modules)}  # noqa: F401\n")
+    shutil.copy2(src / f"{COMMON}.py", stage)
     script = stage / SCRIPTS[model]
     shutil.copy2(src / SCRIPTS[model], script)
-    files = [pkg, stage / "_fmu_common.py"]
+    files = [pkg, stage / f"{COMMON}.py"]
     if size is not None:
         script.unlink()
         identifier = interfaces.model_identifier(model, size)
@@ -93,6 +104,9 @@ def build_fmu(model, size=None, out_dir=DEFAULT_FMU_DIR, force=False):
         digest = _digest(stage, model, size)
         if not force and target.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
             return target
+        if not FmuBuilder.has_binary():
+            raise RuntimeError(f"pythonfmu was imported from {Path(pythonfmu.__file__).parent}, a copy without its "
+                               "binaries (an FMU's resources?): build the FMUs before loading FMUs in this process")
         out_dir.mkdir(parents=True, exist_ok=True)
         partial = out_dir / f".{identifier}.fmu.part"
         saved_path = list(sys.path)
@@ -101,7 +115,9 @@ def build_fmu(model, size=None, out_dir=DEFAULT_FMU_DIR, force=False):
                                  canGetAndSetFMUstate=False, canSerializeFMUstate=False)
         finally:
             sys.path[:] = saved_path
-            sys.modules.pop(script.stem, None)
+            for name, module in list(sys.modules.items()):  # the build imported the staged copies
+                if str(getattr(module, "__file__", None) or "").startswith(str(stage)):
+                    del sys.modules[name]
         partial.with_suffix(".fmu").replace(target)
         stamp.write_text(digest + "\n")
     return target

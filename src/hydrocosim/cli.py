@@ -37,6 +37,9 @@ def _parser():
     run.add_argument("--stop", type=_positive, help="stop time, s")
     run.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"])
     run.add_argument("--extrapolation", type=int, choices=[0, 1, 2], help="input extrapolation order")
+    run.add_argument("--propagation", choices=["feedthrough", "after-step"],
+                     help="outputs at a communication point: resolved through feedthrough (default) or as read "
+                          "right after the step (libcosim, fmpy's SSP runner)")
     run.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where FMUs are built (default: build/fmus)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--no-plots", action="store_true", help="write results.csv only")
@@ -78,7 +81,8 @@ def cmd_run(args):
     from .scenario import load_scenario
     from .simulation import co_simulate
     scenario = load_scenario(args.scenario or default_scenario(), step=args.step, stop_time=args.stop,
-                             algorithm=args.algorithm, extrapolation=args.extrapolation)
+                             algorithm=args.algorithm, extrapolation=args.extrapolation,
+                             propagation=args.propagation)
     out = _out_dir(args, scenario)
     stale = [out / "results.csv", out / "results.partial.csv"] + (list(out.glob("fig[34]_*.png")) if out.is_dir() else [])
     for path in stale:  # nothing of an earlier run may pass for this run's output

@@ -2,6 +2,7 @@
 instance's messages and a clock on the time spent inside FMU calls."""
 import ctypes
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -49,7 +50,13 @@ class Slave:
             addLoggerProxy(ctypes.byref(self._callbacks))
         except ImportError:  # older fmpy: messages arrive unformatted
             pass
-        self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        saved_path = list(sys.path)
+        try:
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        finally:
+            # pythonfmu puts the FMU's resources first on sys.path for good; that would shadow
+            # the process's own packages (pythonfmu itself) from then on
+            sys.path[:] = saved_path
         self._alive = True
 
     def _log(self, component, instance_name, status, category, message):

@@ -63,7 +63,8 @@ def program_of(inst):
 
 
 class MonolithicModel:
-    """A Mechanism, the cylinders on its joints and their valve sources as one ODE x' = f(t, x)."""
+    """At most one Mechanism, the cylinders (on its joints or on held joints) and their valve sources
+    as one ODE x' = f(t, x): x = (q, q', and p1, p2 of every cylinder)."""
 
     def __init__(self, scenario):
         self.scenario = scenario
@@ -71,11 +72,11 @@ class MonolithicModel:
         mechs = [i for i in scenario.instances.values() if i.model == "Mechanism"]
         others = [i for i in scenario.instances.values() if i.model not in ("Mechanism", "HydraulicCylinder",
                                                                              "ValveProgram")]
-        if len(mechs) != 1 or others:
-            raise fail("the monolithic reference needs exactly one Mechanism and only built-in FMUs")
-        self.mech = mechs[0]
-        self.chain, self.gravity = chain_of(self.mech)
-        n = self.chain.n
+        if len(mechs) > 1 or others:
+            raise fail("the monolithic reference takes built-in FMUs only, with at most one Mechanism")
+        self.mech = mechs[0] if mechs else None
+        self.chain, self.gravity = chain_of(self.mech) if self.mech else (None, None)
+        n = self.n = self.chain.n if self.chain else 0
         feeds = {c.dst: c.src for c in scenario.connections}
         self.programs, self.breaks = {}, set()
         for inst in scenario.instances.values():
@@ -83,26 +84,28 @@ class MonolithicModel:
                 funcs, kinks = program_of(inst)
                 self.programs[inst.name] = funcs
                 self.breaks.update(kinks)
-        self.cylinders = []  # (name, parameters, joint index, u(t))
+        self.cylinders = []  # (name, parameters, joint index or None, held (q, qd), u(t))
         joint_of = {}
         for inst in scenario.instances.values():
             if inst.model != "HydraulicCylinder":
                 continue
             srcq, srcqd = feeds.get((inst.name, "q")), feeds.get((inst.name, "qd"))
-            if not (srcq and srcqd and srcq[0] == srcqd[0] == self.mech.name
-                    and srcq[1][1:] == srcqd[1][2:] and srcq[1].startswith("q[")):
-                raise fail(f"{inst.name}.q and .qd must come from one joint's q[k] and qd[k] of {self.mech.name}")
-            k = int(srcq[1][2:-1]) - 1
+            if srcq is None and srcqd is None:
+                k, held = None, (inst.inputs["q"], inst.inputs["qd"])
+            elif (srcq and srcqd and self.mech and srcq[0] == srcqd[0] == self.mech.name
+                  and srcq[1].startswith("q[") and srcq[1][1:] == srcqd[1][2:]):
+                k, held = int(srcq[1][2:-1]) - 1, None
+                joint_of[inst.name] = k
+            else:
+                raise fail(f"{inst.name}.q and .qd must both be held or come from one joint's q[k] and qd[k]")
             srcu = feeds.get((inst.name, "u"))
             if srcu is None:
-                u_value = inst.inputs["u"]
-                u = lambda t, v=u_value: v  # noqa: E731
+                u = lambda t, v=inst.inputs["u"]: v  # noqa: E731
             elif srcu[0] in self.programs:
                 u = self.programs[srcu[0]][int(srcu[1][2:-1]) - 1]
             else:
                 raise fail(f"{inst.name}.u must come from a ValveProgram or be a fixed input")
-            self.cylinders.append((inst.name, CylinderParameters(inst), k, u))
-            joint_of[inst.name] = k
+            self.cylinders.append((inst.name, CylinderParameters(inst), k, held, u))
         self.fixed_torque = [0.0] * n
         for k in range(1, n + 1):
             src = feeds.get((self.mech.name, f"Q[{k}]"))
@@ -112,50 +115,58 @@ class MonolithicModel:
                 raise fail(f"{self.mech.name}.Q[{k}] must come from the cylinder on joint {k} or be fixed")
 
     def initial_state(self):
-        p = self.mech.parameter
-        n = self.chain.n
-        x = [p(f"q0[{k}]") for k in range(1, n + 1)] + [p(f"qd0[{k}]") for k in range(1, n + 1)]
-        for _, par, _, _ in self.cylinders:
+        x = []
+        if self.mech:
+            p = self.mech.parameter
+            x = [p(f"q0[{k}]") for k in range(1, self.n + 1)] + [p(f"qd0[{k}]") for k in range(1, self.n + 1)]
+        for _, par, _, _, _ in self.cylinders:
             x += [par.p1_0, par.p2_0]
-        return np.array(x)
+        return np.array(x, dtype=float)
+
+    def _cylinders(self, t, x, q, qd):
+        """Per cylinder: (name, parameters, joint, p1, p2, q, s, s', qd, u)."""
+        n = self.n
+        for j, (name, par, k, held, u) in enumerate(self.cylinders):
+            qk, qdk = held if k is None else (q[k], qd[k])
+            s, sp = par.kinematics(qk)
+            yield name, par, k, x[2 * n + 2 * j], x[2 * n + 2 * j + 1], s, sp, qdk, u(t)
 
     def rhs(self, t, x):
         """x' = f(t, x): eq. 7 for the links, eqs. 4-5 for the chambers, coupled through Q = N s'."""
-        n = self.chain.n
+        n = self.n
         q, qd = list(x[:n]), list(x[n:2 * n])
         tau = list(self.fixed_torque)
         dp = []
-        for j, (_, par, k, u) in enumerate(self.cylinders):
-            p1, p2 = x[2 * n + 2 * j], x[2 * n + 2 * j + 1]
-            s, sp = par.kinematics(q[k])
-            tau[k] += kin.generalized_force(kin.rod_force(p1, p2, par.F1, par.F2), sp)
-            dp += hyd.pressure_rates(p1, p2, s, sp * qd[k], u(t), par)
-        qdd = dyn.forward_dynamics(self.chain, q, qd, tau, self.gravity)
+        for _, par, k, p1, p2, s, sp, qdk, u in self._cylinders(t, x, q, qd):
+            if k is not None:
+                tau[k] += kin.generalized_force(kin.rod_force(p1, p2, par.F1, par.F2), sp)
+            dp += hyd.pressure_rates(p1, p2, s, sp * qdk, u, par)
+        qdd = dyn.forward_dynamics(self.chain, q, qd, tau, self.gravity) if n else []
         return np.array(qd + qdd + dp)
 
     def outputs(self, t, x):
         """Every output variable of every instance, by '<instance>.<variable>', at state x."""
-        n = self.chain.n
+        n = self.n
         q, qd = list(x[:n]), list(x[n:2 * n])
         out, tau = {}, list(self.fixed_torque)
-        for j, (name, par, k, u) in enumerate(self.cylinders):
-            p1, p2 = x[2 * n + 2 * j], x[2 * n + 2 * j + 1]
-            s, sp = par.kinematics(q[k])
+        for name, par, k, p1, p2, s, sp, qdk, u in self._cylinders(t, x, q, qd):
             nk = kin.rod_force(p1, p2, par.F1, par.F2)
             qk = kin.generalized_force(nk, sp)
-            tau[k] += qk
+            if k is not None:
+                tau[k] += qk
             v1, v2 = hyd.chamber_volumes(s, par.V1, par.V2, par.F1, par.F2)
-            f1, f2 = hyd.valve_flows(u(t), p1, p2, par.p_supply, par.p_tank, par.mu, par.rho)
+            f1, f2 = hyd.valve_flows(u, p1, p2, par.p_supply, par.p_tank, par.mu, par.rho)
             out.update({f"{name}.Q": qk, f"{name}.N": nk, f"{name}.p1": p1, f"{name}.p2": p2,
-                        f"{name}.s": s, f"{name}.sd": sp * qd[k], f"{name}.s_prime": sp,
+                        f"{name}.s": s, f"{name}.sd": sp * qdk, f"{name}.s_prime": sp,
                         f"{name}.Qv1": f1, f"{name}.Qv2": f2, f"{name}.vol1": v1, f"{name}.vol2": v2})
-        qdd = dyn.forward_dynamics(self.chain, q, qd, tau, self.gravity)
-        m = self.mech.name
-        for k in range(n):
-            out[f"{m}.q[{k + 1}]"], out[f"{m}.qd[{k + 1}]"], out[f"{m}.qdd[{k + 1}]"] = q[k], qd[k], qdd[k]
-        for j, v in enumerate(dyn.tip_position(self.chain, q)):
-            out[f"{m}.p_tip[{j + 1}]"] = v
-        out[f"{m}.E_kin"] = dyn.kinetic_energy(self.chain, q, qd)
+        if n:
+            qdd = dyn.forward_dynamics(self.chain, q, qd, tau, self.gravity)
+            m = self.mech.name
+            for k in range(n):
+                out[f"{m}.q[{k + 1}]"], out[f"{m}.qd[{k + 1}]"], out[f"{m}.qdd[{k + 1}]"] = q[k], qd[k], qdd[k]
+            for j, v in enumerate(dyn.tip_position(self.chain, q)):
+                out[f"{m}.p_tip[{j + 1}]"] = v
+            out[f"{m}.E_kin"] = dyn.kinetic_energy(self.chain, q, qd)
         for name, funcs in self.programs.items():
             for k, f in enumerate(funcs):
                 out[f"{name}.u[{k + 1}]"] = f(t)
@@ -163,9 +174,8 @@ class MonolithicModel:
 
     def tolerances(self, rtol):
         """Absolute tolerances: rtol in rad and rad/s for the links, rtol x p_supply for the pressures."""
-        n = self.chain.n
-        atol = [rtol] * (2 * n)
-        for _, par, _, _ in self.cylinders:
+        atol = [rtol] * (2 * self.n)
+        for _, par, _, _, _ in self.cylinders:
             atol += [rtol * par.p_supply] * 2
         return np.array(atol)
 

@@ -13,7 +13,8 @@ from .errors import InputError
 from .physics import kinematics as kin
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
-SIMULATION_KEYS = {"stop_time", "step", "algorithm", "extrapolation", "order", "start_time"}
+PROPAGATIONS = ("feedthrough", "after-step")
+SIMULATION_KEYS = {"stop_time", "step", "algorithm", "extrapolation", "order", "start_time", "propagation"}
 INSTANCE_KEYS = {"model", "fmu", "links", "channels", "parameters", "inputs", "description"}
 TOP_KEYS = {"description", "simulation", "instances", "connections", "record", "reference"}
 REFERENCE_KEYS = {"rtol", "method"}
@@ -68,6 +69,7 @@ class Settings:
     extrapolation: int = 2
     order: list | None = None
     start_time: float = 0.0
+    propagation: str = "feedthrough"
 
 
 @dataclass
@@ -240,7 +242,7 @@ def _check_volumes(chk, scenario):
             chk.fail(f"instances.{inst.name}.parameters.p_tank", "must be below p_supply")
 
 
-def load_scenario(path, step=None, stop_time=None, algorithm=None, extrapolation=None):
+def load_scenario(path, step=None, stop_time=None, algorithm=None, extrapolation=None, propagation=None):
     """Read and check a scenario file; keyword arguments override its [simulation] settings."""
     path = Path(path)
     chk = _Checker(path)
@@ -263,12 +265,17 @@ def load_scenario(path, step=None, stop_time=None, algorithm=None, extrapolation
         settings.algorithm = sim["algorithm"]
     if "extrapolation" in sim:
         settings.extrapolation = sim["extrapolation"]
-    overrides = {"step": step, "stop_time": stop_time, "algorithm": algorithm, "extrapolation": extrapolation}
+    if "propagation" in sim:
+        settings.propagation = sim["propagation"]
+    overrides = {"step": step, "stop_time": stop_time, "algorithm": algorithm, "extrapolation": extrapolation,
+                 "propagation": propagation}
     for key, value in overrides.items():
         if value is not None:
             setattr(settings, key, value)
     if settings.algorithm not in ALGORITHMS:
         chk.fail("simulation.algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {settings.algorithm!r}")
+    if settings.propagation not in PROPAGATIONS:
+        chk.fail("simulation.propagation", f"must be one of {', '.join(PROPAGATIONS)}, got {settings.propagation!r}")
     if isinstance(settings.extrapolation, bool) or settings.extrapolation not in (0, 1, 2):
         chk.fail("simulation.extrapolation", f"must be 0, 1 or 2, got {settings.extrapolation!r}")
     for key in ("step", "stop_time"):

@@ -1,7 +1,9 @@
 """The co-simulation master: fixed communication step, Jacobi or Gauss-Seidel, input extrapolation.
 
 At every communication point the outputs are propagated through the connections in the order of
-the direct-feedthrough graph, so the recorded values are consistent. Over a step each input is held
+the direct-feedthrough graph, so the recorded values are consistent (propagation "feedthrough"), or,
+as libcosim and fmpy's SSP runner do, read right after the steps with the inputs still as held over
+them (propagation "after-step"). Over a step each input is held
 at the mean, over that step, of the polynomial (order 0, 1 or 2) through the latest values of its
 source: past communication points (Jacobi, and Gauss-Seidel sources not yet stepped), or the new
 value at the end of the step (Gauss-Seidel sources already stepped).
@@ -127,6 +129,15 @@ class Master:
             for name, idx, vrs in sets:
                 self.slaves[name].set_real(vrs, [values[i] for i in idx])
 
+    def transfer(self, values):
+        """Get every connected output first, then set every input: no feedthrough resolution."""
+        for gets, _ in self.level_plan:
+            for name, idx, vrs in gets:
+                values[idx] = self.slaves[name].get_real(vrs)
+        for _, sets in self.level_plan:
+            for name, idx, vrs in sets:
+                self.slaves[name].set_real(vrs, [values[i] for i in idx])
+
     def record(self, row):
         for inst, (cols, vrs) in self.record_plan:
             row[cols] = self.slaves[inst].get_real(vrs)
@@ -182,8 +193,12 @@ class Master:
                         for _, idx, vrs in self.outputs_of[name]:
                             fresh[idx] = self.slaves[name].get_real(vrs)
                 values = np.zeros(n_conn)
-                self.propagate(values)
-                self.record(data[n + 1])
+                if st.propagation == "feedthrough":
+                    self.propagate(values)
+                    self.record(data[n + 1])
+                else:  # what the peers record: the outputs as read right after the step
+                    self.record(data[n + 1])
+                    self.transfer(values)
                 history.insert(0, values)
                 hist_times.insert(0, times[n + 1])
                 del history[3:], hist_times[3:]
@@ -198,6 +213,7 @@ class Master:
         wall = time.perf_counter() - wall0
         fmu_time = sum(s.fmu_time for s in self.slaves.values())
         stats = {"steps": done, "step": h, "algorithm": st.algorithm, "extrapolation": st.extrapolation,
+                 "propagation": st.propagation,
                  "wall_time": wall, "fmu_time": fmu_time, "master_time": wall - fmu_time,
                  "error": error}
         return Results(times[:done + 1], [f"{i}.{v}" for i, v in self.scenario.record], data[:done + 1],

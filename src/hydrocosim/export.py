@@ -1,0 +1,250 @@
+"""Export a scenario for FMI hosts that this project did not write.
+
+- OSP: `OspSystemStructure.xml` beside the FMUs, loadable by libcosim as it is;
+- SSP 1.0: an `.ssp` archive, `SystemStructure.ssd` with components, connections and parameter
+  values and the FMUs under `resources/`;
+- container: one FMU for the whole system, packed with fmpy's container FMU.
+
+The hosts run fixed-step Jacobi with held inputs; a scenario that asks for anything else is refused
+(InputError naming the key and the target) rather than written to simulate something else.
+"""
+import shutil
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from xml.etree.ElementTree import Element, SubElement, tostring
+from xml.dom.minidom import parseString
+
+from .build import DEFAULT_FMU_DIR, build_fmu
+from .errors import InputError
+from .simulation import propagation_levels
+
+# what each target's master does at a communication point
+TARGET_PROPAGATION = {"osp": "after-step", "ssp": "after-step", "container": "feedthrough"}
+
+
+def check_expressible(scenario, target):
+    """Refuse settings the target has no element for."""
+    st = scenario.settings
+    where = f"{scenario.path}: simulation"
+    if st.algorithm != "jacobi":
+        raise InputError(f"{where}.algorithm: {target} runs fixed-step Jacobi only, the scenario asks for "
+                         f"{st.algorithm!r} (use --algorithm jacobi)")
+    if st.extrapolation != 0:
+        raise InputError(f"{where}.extrapolation: {target} holds inputs constant (order 0), the scenario asks "
+                         f"for order {st.extrapolation} (use --extrapolation 0)")
+    if st.propagation != TARGET_PROPAGATION[target]:
+        raise InputError(f"{where}.propagation: {target} propagates outputs {TARGET_PROPAGATION[target]!r}, the "
+                         f"scenario asks for {st.propagation!r} (use --propagation {TARGET_PROPAGATION[target]})")
+    if st.start_time != 0.0 and target == "container":
+        raise InputError(f"{where}.start_time: {target} starts at t = 0")
+
+
+def _fmu_files(scenario, fmu_dir):
+    """{instance name: FMU path}, building the built-in models."""
+    return {inst.name: Path(inst.fmu_path or build_fmu(inst.model, inst.size, fmu_dir))
+            for inst in scenario.instances.values()}
+
+
+def _values(inst):
+    """(name, type, value) of every parameter and fixed input the scenario sets."""
+    out = []
+    for values in (inst.parameters, inst.inputs):
+        for name, value in values.items():
+            out.append((name, inst.variables[name].type, value))
+    return out
+
+
+def _literal(kind, value):
+    return str(int(value)) if kind == "Integer" else repr(float(value))
+
+
+def _pretty(root):
+    return parseString(tostring(root, "utf-8")).toprettyxml(indent="  ", encoding="utf-8")
+
+
+def _ordered_connections(scenario):
+    """Connections in the order of the feedthrough graph: sources that depend on no input first."""
+    return [scenario.connections[i] for level in propagation_levels(scenario) for i in level]
+
+
+def export_osp(scenario, out_dir, fmu_dir=DEFAULT_FMU_DIR):
+    """Write out_dir/OspSystemStructure.xml and the FMUs it names; returns the XML's path."""
+    check_expressible(scenario, "osp")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = _fmu_files(scenario, fmu_dir)
+    root = Element("OspSystemStructure", {"xmlns": "http://opensimulationplatform.com/MSMI/OSPSystemStructure",
+                                          "version": "0.1"})
+    SubElement(root, "StartTime").text = repr(scenario.settings.start_time)
+    SubElement(root, "BaseStepSize").text = repr(scenario.settings.step)
+    SubElement(root, "Algorithm").text = "fixedStep"
+    sims = SubElement(root, "Simulators")
+    for inst in scenario.instances.values():
+        target = out_dir / files[inst.name].name
+        if files[inst.name].resolve() != target.resolve():
+            shutil.copy2(files[inst.name], target)
+        sim = SubElement(sims, "Simulator", {"name": inst.name, "source": target.name})
+        values = _values(inst)
+        if values:
+            init = SubElement(sim, "InitialValues")
+            for name, kind, value in values:
+                iv = SubElement(init, "InitialValue", {"variable": name})
+                SubElement(iv, kind, {"value": _literal(kind, value)})
+    conns = SubElement(root, "Connections")
+    for c in scenario.connections:
+        vc = SubElement(conns, "VariableConnection")
+        SubElement(vc, "Variable", {"simulator": c.src[0], "name": c.src[1]})
+        SubElement(vc, "Variable", {"simulator": c.dst[0], "name": c.dst[1]})
+    path = out_dir / "OspSystemStructure.xml"
+    path.write_bytes(_pretty(root))
+    return path
+
+
+SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+
+
+def export_ssp(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
+    """Write an SSP 1.0 archive; returns its path."""
+    check_expressible(scenario, "ssp")
+    out_file = Path(out_file)
+    files = _fmu_files(scenario, fmu_dir)
+    name = scenario.path.stem
+    root = Element("ssd:SystemStructureDescription", {"xmlns:ssd": SSD, "xmlns:ssc": SSC, "xmlns:ssv": SSV,
+                                                      "version": "1.0", "name": name})
+    system = SubElement(root, "ssd:System", {"name": name})
+    elements = SubElement(system, "ssd:Elements")
+    connected = {c.src for c in scenario.connections} | {c.dst for c in scenario.connections}
+    for inst in scenario.instances.values():
+        comp = SubElement(elements, "ssd:Component", {"name": inst.name, "source": f"resources/{files[inst.name].name}",
+                                                      "type": "application/x-fmu-sharedlibrary"})
+        connectors = SubElement(comp, "ssd:Connectors")
+        for var in inst.variables.values():
+            if (inst.name, var.name) in connected:
+                conn = SubElement(connectors, "ssd:Connector", {"name": var.name, "kind": var.causality})
+                SubElement(conn, f"ssc:{var.type}")
+        values = _values(inst)
+        if values:
+            binding = SubElement(SubElement(comp, "ssd:ParameterBindings"), "ssd:ParameterBinding")
+            pset = SubElement(SubElement(binding, "ssd:ParameterValues"), "ssv:ParameterSet",
+                              {"version": "1.0", "name": inst.name})
+            params = SubElement(pset, "ssv:Parameters")
+            for pname, kind, value in values:
+                SubElement(SubElement(params, "ssv:Parameter", {"name": pname}), f"ssv:{kind}",
+                           {"value": _literal(kind, value)})
+    conns = SubElement(system, "ssd:Connections")
+    for c in _ordered_connections(scenario):
+        SubElement(conns, "ssd:Connection", {"startElement": c.src[0], "startConnector": c.src[1],
+                                             "endElement": c.dst[0], "endConnector": c.dst[1]})
+    st = scenario.settings
+    SubElement(root, "ssd:DefaultExperiment", {"startTime": repr(st.start_time), "stopTime": repr(st.stop_time)})
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    partial = out_file.with_name(f".{out_file.name}.part")
+    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", _pretty(root))
+        for f in sorted(set(files.values())):
+            z.write(f, f"resources/{f.name}")
+    partial.replace(out_file)
+    return out_file
+
+
+def ssp_parameter_set(ssp_file):
+    """The component parameter bindings of an SSP as one fmpy ParameterSet ('component.variable' names),
+    the form fmpy's simulate_ssp takes them in."""
+    from fmpy.ssp.ssd import Parameter, ParameterSet, find_components, read_ssd
+    ssd = read_ssd(str(ssp_file))
+    out = ParameterSet(name="bindings")
+    for comp in find_components(ssd.system):
+        for binding in comp.parameterBindings:
+            for pset in binding.parameterValues:
+                for p in pset.parameters:
+                    q = Parameter(name=f"{comp.name}.{p.name}")
+                    q.type, q.value = p.type, (int(p.value) if p.type == "Integer" else float(p.value))
+                    out.parameters.append(q)
+    return out
+
+
+def export_container(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
+    """Pack the coupled system as one FMI 2.0 co-simulation FMU with fmpy's container; returns its path.
+
+    Every recorded variable becomes an output named '<instance>.<variable>', every parameter the scenario
+    sets a parameter of the same name; connections are listed in feedthrough order.
+    """
+    import attrs
+    from fmpy import read_model_description
+    from fmpy.container_fmu import Configuration
+    from fmpy.container_fmu.cli import create_container_fmu
+    from fmpy.container_fmu.config import Component, Connection
+    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable, Unknown
+
+    check_expressible(scenario, "container")
+    out_file = Path(out_file)
+    files = _fmu_files(scenario, fmu_dir)
+    st = scenario.settings
+    descriptions = {}
+    components = {}
+    for inst in scenario.instances.values():
+        if files[inst.name] not in descriptions:
+            descriptions[files[inst.name]] = read_model_description(str(files[inst.name]))
+        components[inst.name] = Component(name=inst.name, filename=files[inst.name],
+                                          modelDescription=descriptions[files[inst.name]])
+    if len({f.stem for f in files.values()}) != len(set(files.values())):
+        raise InputError(f"{scenario.path}: instances: container needs FMU files with distinct names")
+
+    def variable(inst_name, var_name):
+        md = components[inst_name].modelDescription
+        return next(v for v in md.modelVariables if v.name == var_name)
+
+    md = ModelDescription(fmiVersion="2.0", modelName=scenario.path.stem, instantiationToken=f"{{{uuid.uuid4()}}}",
+                          description=scenario.description or f"hydrocosim container of {scenario.path.name}",
+                          generationTool="hydrocosim", variableNamingConvention="structured")
+    md.coSimulation = CoSimulation(modelIdentifier="container_fmu", fixedInternalStepSize=st.step,
+                                   canHandleVariableCommunicationStepSize=True)
+    units = {}
+    for d in descriptions.values():
+        units.update({u.name: u for u in d.unitDefinitions})
+    md.unitDefinitions = [units[k] for k in sorted(units)]
+    md.defaultExperiment = DefaultExperiment(startTime="0.0", stopTime=repr(st.stop_time), stepSize=repr(st.step))
+    # the container's runtime addresses its variables as value reference - 1: vr 0 is time
+    md.modelVariables.append(ModelVariable(name="time", type="Real", causality="independent",
+                                           variability="continuous", description="simulation time"))
+    mappings = {}
+    for inst in scenario.instances.values():
+        for pname, kind, value in _values(inst):
+            src = variable(inst.name, pname)
+            causality = "parameter" if src.causality == "parameter" else "input"
+            v = ModelVariable(name=f"{inst.name}.{pname}", type=src.type, causality=causality,
+                              variability="fixed" if causality == "parameter" else "continuous",
+                              initial="exact" if causality == "parameter" else None)
+            v.start = _literal(kind, value)
+            md.modelVariables.append(v)
+            mappings[v] = [(components[inst.name], src)]
+    for inst_name, var_name in scenario.record:
+        src = variable(inst_name, var_name)
+        v = ModelVariable(name=f"{inst_name}.{var_name}", type=src.type, causality="output",
+                          variability="continuous", initial="calculated")
+        v.unit = src.unit
+        md.modelVariables.append(v)
+        md.outputs.append(Unknown(variable=v))
+        md.initialUnknowns.append(Unknown(variable=v))
+        mappings[v] = [(components[inst_name], src)]
+    def connector(inst_name, var_name):
+        # fmpy writes a connection's type unconverted: FMI 2 "Real" must read "Float64" in container.json
+        v = variable(inst_name, var_name)
+        return attrs.evolve(v, type={"Real": "Float64", "Integer": "Int32"}.get(v.type, v.type))
+
+    connections = [Connection(startElement=components[c.src[0]], startConnectors=[connector(*c.src)],
+                              endElement=components[c.dst[0]], endConnectors=[connector(*c.dst)])
+                   for c in _ordered_connections(scenario)]
+    config = Configuration(parallelDoStep=False, modelDescription=md, components=list(components.values()),
+                           connections=connections, variableMappings=mappings)
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="hydrocosim_container_") as tmp:
+        partial = Path(tmp) / out_file.name
+        (Path(tmp) / "unzip").mkdir()  # create_container_fmu empties it first
+        create_container_fmu(config, Path(tmp) / "unzip", partial)
+        shutil.move(partial, out_file)
+    return out_file
