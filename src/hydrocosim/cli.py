@@ -49,6 +49,18 @@ def _parser():
     ref.add_argument("--stop", type=_positive, help="stop time, s")
     ref.add_argument("--step", type=_positive, help="output interval, s (default: the scenario's step)")
     ref.add_argument("--rtol", type=_positive, help="relative tolerance (default: the scenario's, else 1e-10)")
+    exp = sub.add_parser("export", help="write the scenario for another FMI host: osp, ssp or container")
+    exp.add_argument("target", choices=["osp", "ssp", "container"],
+                     help="osp: OspSystemStructure.xml + FMUs in --out DIR (libcosim); ssp: an SSP 1.0 archive "
+                          "--out FILE.ssp; container: one FMU --out FILE.fmu (fmpy's container)")
+    exp.add_argument("scenario", help="scenario TOML file")
+    exp.add_argument("--out", required=True, help="output folder (osp) or file (ssp, container)")
+    exp.add_argument("--step", type=_positive, help="communication step, s")
+    exp.add_argument("--stop", type=_positive, help="stop time, s")
+    exp.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"])
+    exp.add_argument("--extrapolation", type=int, choices=[0, 1, 2])
+    exp.add_argument("--propagation", choices=["feedthrough", "after-step"])
+    exp.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
     bld = sub.add_parser("build", help="build the FMUs a scenario needs and print their paths")
     bld.add_argument("scenario", nargs="?", help="scenario TOML file (default: the seed scenario)")
     bld.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
@@ -120,6 +132,16 @@ def cmd_reference(args):
     return 0
 
 
+def cmd_export(args):
+    from . import export
+    from .scenario import load_scenario
+    scenario = load_scenario(args.scenario, step=args.step, stop_time=args.stop, algorithm=args.algorithm,
+                             extrapolation=args.extrapolation, propagation=args.propagation)
+    writer = {"osp": export.export_osp, "ssp": export.export_ssp, "container": export.export_container}
+    print(f"wrote {writer[args.target](scenario, args.out, fmu_dir=args.fmu_dir)}")
+    return 0
+
+
 def cmd_build(args):
     from .scenario import load_scenario, required_fmus
     scenario = load_scenario(args.scenario or default_scenario())
@@ -130,7 +152,7 @@ def cmd_build(args):
 
 def main(argv=None):
     args = _parser().parse_args(argv)
-    commands = {"run": cmd_run, "reference": cmd_reference, "build": cmd_build}
+    commands = {"run": cmd_run, "reference": cmd_reference, "export": cmd_export, "build": cmd_build}
     try:
         return commands[args.command](args)
     except (InputError, SimulationError) as error:

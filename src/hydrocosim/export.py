@@ -123,7 +123,8 @@ def export_ssp(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
                                                       "type": "application/x-fmu-sharedlibrary"})
         connectors = SubElement(comp, "ssd:Connectors")
         for var in inst.variables.values():
-            if (inst.name, var.name) in connected:
+            # every output, and the connected inputs: a runner may reset input connectors each step
+            if var.causality == "output" or (inst.name, var.name) in connected:
                 conn = SubElement(connectors, "ssd:Connector", {"name": var.name, "kind": var.causality})
                 SubElement(conn, f"ssc:{var.type}")
         values = _values(inst)

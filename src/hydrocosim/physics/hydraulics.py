@@ -97,3 +97,12 @@ def integrate_chamber(p, h, rate, k, p_src, w, atol, substep=None):
         if count > 100000:
             raise ArithmeticError("chamber pressure integration did not converge")
     return p, dt, count
+
+
+def locked_chamber_energy(p, vol, e):
+    """-(p + E) V: energy stored in a locked chamber, up to a constant.
+
+    With no valve flow, mass balance gives dp = -E dV / V; then d/dt[-(p + E) V] = -p dV/dt, the power
+    the fluid gives to the piston, so kinetic energy plus this sum is constant once the valves close.
+    """
+    return -(p + e) * vol
