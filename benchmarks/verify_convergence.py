@@ -12,10 +12,12 @@ On the seed scenario (the paper's three-link arm) runs the matrix
     short window is meaningful).
 For each cell: the largest |q_k - q_k,ref| over the grid and the three joints (rad), and the largest
 |p - p_ref| of G1's two chambers (Pa). A run an FMU refused (a chamber volume driven through zero), or
-one with a non-finite or > 1 rad error, is "unstable". Then the observed order between consecutive
-steps, log2(e(h) / e(h/2)), and a fitted order (least-squares slope of log e against log h) over the
-asymptotic range, taken as the three smallest steps, all stable.
+one with a non-finite or > 1 rad error or a pressure error above the supply pressure, is "unstable".
+Then the observed order between consecutive steps, log2(e(h) / e(h/2)), and a fitted order
+(least-squares slope of log e against log h) over the asymptotic range: the longest run of stable
+steps ending at the smallest one in which every consecutive order is within 0.5 of the fitted one.
 
+The FMUs are built (or reused) in --fmu-dir once at the start and every run loads a private copy.
 The reference (scipy Radau, the scenario's rtol) is solved once per horizon with dense output on a grid
 as fine as the smallest step and strided for the coarser ones. Prints Markdown (the command line and
 date first) to be pasted into docs/verification.md; progress goes to stderr.
@@ -24,12 +26,15 @@ import argparse
 import datetime
 import math
 import shlex
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from hydrocosim.build import build_fmu
 from hydrocosim.errors import SimulationError
 from hydrocosim.reference import solve_reference
 from hydrocosim.scenario import load_scenario
@@ -46,7 +51,7 @@ JACOBI_EXTRA_MS = (0.125, 0.0625)
 QUICK_STEPS_MS = (4.0, 2.0, 1.0)
 QUICK_JACOBI_MS = (0.5, 0.25, 0.125)
 UNSTABLE_RAD = 1.0
-FIT_POINTS = 3
+FIT_BAND = 0.5
 
 
 def reference_on_grid(stop, steps_ms):
@@ -62,14 +67,31 @@ def reference_on_grid(stop, steps_ms):
     return solve_reference(load_scenario(SEED, stop_time=stop), times=grid * np.arange(n + 1)), grid
 
 
-def run_cell(algorithm, order, extrapolation, h, stop, ref, grid, fmu_dir):
+def freeze_fmus(fmu_dir, private):
+    """Build (or reuse) the seed's FMUs in fmu_dir once and copy them into private; {instance: path}.
+    Every run loads these copies, so FMU sources edited (and FMUs rebuilt) while the matrix runs
+    cannot change the FMUs halfway through it."""
+    out = {}
+    for inst in load_scenario(SEED).instances.values():
+        built = build_fmu(inst.model, inst.size, fmu_dir)
+        copy = Path(private) / built.name
+        if not copy.exists():
+            shutil.copy2(built, copy)
+        out[inst.name] = copy
+    return out
+
+
+def run_cell(algorithm, order, extrapolation, h, stop, ref, grid, fmus):
     """(dq rad, dp Pa, note, wall s); dq = dp = None when the run is unstable."""
     sc = load_scenario(SEED, step=h, stop_time=stop, algorithm=algorithm, extrapolation=extrapolation)
+    p_max = sc.instances["G1"].parameter("p_supply")  # an error larger than the whole pressure range
     if order is not None:
         sc.settings.order = list(order)
+    for name, path in fmus.items():  # the master loads a given fmu_path instead of (re)building
+        sc.instances[name].fmu_path = path
     t0 = time.perf_counter()
     try:
-        res = co_simulate(sc, fmu_dir=fmu_dir)
+        res = co_simulate(sc)
     except SimulationError as error:
         partial = error.args[1] if len(error.args) > 1 else None
         t_fail = partial.time[-1] if partial is not None and len(partial.time) else math.nan
@@ -81,8 +103,8 @@ def run_cell(algorithm, order, extrapolation, h, stop, ref, grid, fmu_dir):
         raise SystemExit(f"time grids differ for h = {h}: {len(res.time)} vs {len(rt)} points")
     dq = max(float(np.max(np.abs(res[n] - ref[n][::stride]))) for n in JOINTS)
     dp = max(float(np.max(np.abs(res[n] - ref[n][::stride]))) for n in PRESSURES)
-    if not (math.isfinite(dq) and math.isfinite(dp)) or dq > UNSTABLE_RAD:
-        return None, None, f"error {dq:.3g} rad", wall
+    if not (math.isfinite(dq) and math.isfinite(dp)) or dq > UNSTABLE_RAD or dp > p_max:
+        return None, None, f"error {dq:.3g} rad, {dp:.3g} Pa", wall
     return dq, dp, "", wall
 
 
@@ -91,14 +113,32 @@ def observed_orders(errors):
     return [math.log2(a / b) if a and b else None for a, b in zip(errors[:-1], errors[1:])]
 
 
-def fitted_order(steps_ms, errors):
-    """(slope of log e vs log h over the FIT_POINTS smallest steps, range text), or (None, reason)."""
-    pts = list(zip(steps_ms, errors))[-FIT_POINTS:]
-    if len(pts) < 2 or any(e is None for _, e in pts):
-        return None, "unstable in range"
-    x = np.log([h for h, _ in pts])
-    y = np.log([e for _, e in pts])
-    return float(np.polyfit(x, y, 1)[0]), f"{fmt_ms(pts[0][0])}-{fmt_ms(pts[-1][0])} ms"
+def slope(steps_ms, errors):
+    return float(np.polyfit(np.log(steps_ms), np.log(errors), 1)[0])
+
+
+def asymptotic_range(steps_ms, errors):
+    """(first, last) indices of the asymptotic range, or None: the longest run of stable steps ending at
+    the smallest step in which every consecutive order is within FIT_BAND of the slope fitted over
+    the run (two steps at least)."""
+    last = len(errors) - 1
+    if last < 1 or errors[last] is None:
+        return None
+    first = last
+    while first > 0 and errors[first - 1] is not None:
+        first -= 1
+    for start in range(first, last):
+        fit = slope(steps_ms[start:], errors[start:])
+        if all(abs(p - fit) <= FIT_BAND for p in observed_orders(errors[start:])):
+            return start, last
+    return None
+
+
+def fitted_order(steps_ms, errors, span):
+    """The least-squares slope of log e against log h over span (indices), or None."""
+    if span is None or any(e is None for e in errors[span[0]:span[1] + 1]):
+        return None
+    return slope(steps_ms[span[0]:span[1] + 1], errors[span[0]:span[1] + 1])
 
 
 def fmt_ms(h):
@@ -111,6 +151,26 @@ def fmt_err(dq, dp):
 
 def fmt_order(x):
     return "–" if x is None else f"{x:.2f}"
+
+
+def provenance():
+    """The code measured: the git commit of this checkout, and whether tracked files differ from it."""
+    import subprocess
+
+    import hydrocosim
+
+    def git(*cmd):
+        return subprocess.run(["git", "-C", str(ROOT), *cmd], capture_output=True, text=True).stdout.strip()
+
+    try:
+        commit = git("rev-parse", "--short", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+    except OSError:
+        commit, dirty = "", ""
+    where = f"hydrocosim from {Path(hydrocosim.__file__).parent}"
+    if not commit:
+        return f"{where}, not a git checkout"
+    return f"{where}, git commit {commit}" + (" with uncommitted changes to tracked files" if dirty else "")
 
 
 def main():
@@ -127,6 +187,8 @@ def main():
     jac_steps = QUICK_JACOBI_MS if args.quick else STEPS_MS + JACOBI_EXTRA_MS
     all_steps = sorted(set(gs_steps) | set(jac_steps), reverse=True)
     wall0 = time.perf_counter()
+    private = tempfile.TemporaryDirectory(prefix="verify_convergence_")
+    fmus = freeze_fmus(args.fmu_dir, private.name)
 
     def log(msg):
         print(msg, file=sys.stderr, flush=True)
@@ -155,7 +217,7 @@ def main():
         ref, grid = refs[horizon, steps]
         dqs, dps = [], []
         for h in steps:
-            dq, dp, note, wall = run_cell(algorithm, order, ex, h * 1e-3, horizon, ref, grid, args.fmu_dir)
+            dq, dp, note, wall = run_cell(algorithm, order, ex, h * 1e-3, horizon, ref, grid, fmus)
             dqs.append(dq)
             dps.append(dp)
             log(f"{label}, ex {ex}, h {h:g} ms: {fmt_err(dq, dp)} {note} ({wall:.1f} s)")
@@ -167,14 +229,16 @@ def main():
     print(f"<!-- on {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, "
           f"{time.perf_counter() - wall0:.0f} s of wall time -->")
     print()
-    print(f"Command: `{cmd}`")
+    print(f"Command: `{cmd}`  ")
+    print(f"Code: {provenance()}.")
     print()
     print(f"Seed scenario (three-link arm), error against the monolithic reference (Radau, rtol {rtol:g}) "
-          f"over the whole communication grid: Gauss-Seidel over 0-{stop:g} s, Jacobi over 0-{args.jacobi_stop:g} s. "
-          f"Cell: max |dq| over the three joints, rad / max |dp| of G1 (p1, p2), Pa. "
+          f"over the whole communication grid: Gauss-Seidel over 0-{stop:g} s, Jacobi over "
+          f"0-{args.jacobi_stop:g} s. Cell: max |dq| over the three joints, rad / max |dp| of G1 (p1, p2), Pa. "
           f"\"unstable\": an FMU refused a step (a chamber volume went through zero) or the error was "
-          f"non-finite or > {UNSTABLE_RAD:g} rad; \"·\": not run. The reference's own error, estimated against "
-          f"rtol 1e-9: {ref_dq:.1e} rad, {ref_dp:.1e} Pa.")
+          f"non-finite, > {UNSTABLE_RAD:g} rad or, in pressure, above the supply pressure; \"·\": not run. "
+          f"Jacobi ignores the order of stepping (every instance takes the previous communication point's "
+          f"values). The reference's own error, estimated against rtol 1e-9: {ref_dq:.1e} rad, {ref_dp:.1e} Pa.")
     print()
     head = "| method | extrapolation | horizon, s | " + " | ".join(f"h = {fmt_ms(h)} ms" for h in all_steps) + " |"
     print(head)
@@ -183,9 +247,11 @@ def main():
         cells = {h: fmt_err(dq, dp) for h, dq, dp in zip(steps, dqs, dps)}
         print(f"| {label} | {ex} | {horizon:g} | " + " | ".join(cells.get(h, "·") for h in all_steps) + " |")
     print()
-    print(f"Observed order log2(e(h) / e(h/2)) between consecutive steps, and the order fitted (least squares, "
-          f"log e against log h) over the {FIT_POINTS} smallest steps; cell: order of the q error / of the G1 "
-          f"pressure error; \"–\": a run of the pair is unstable.")
+    print(f"Observed order log2(e(h) / e(h/2)) between consecutive steps; cell: order of the q error / of the "
+          f"G1 pressure error; \"–\": a run of the pair is unstable. Fitted: least-squares slope of log e against "
+          f"log h over the asymptotic range, the longest run of stable steps ending at the smallest one in which "
+          f"every consecutive order of the q error is within {FIT_BAND:g} of the slope (both fits over that "
+          f"range of the q error).")
     print()
     pairs = list(zip(all_steps[:-1], all_steps[1:]))
     print("| method | extrapolation | " + " | ".join(f"{fmt_ms(a)} → {fmt_ms(b)} ms" for a, b in pairs)
@@ -194,8 +260,9 @@ def main():
     for label, ex, horizon, steps, dqs, dps in rows:
         oq, op = observed_orders(dqs), observed_orders(dps)
         cells = {(a, b): f"{fmt_order(x)} / {fmt_order(y)}" for a, b, x, y in zip(steps[:-1], steps[1:], oq, op)}
-        fq, where = fitted_order(steps, dqs)
-        fp, _ = fitted_order(steps, dps)
+        span = asymptotic_range(steps, dqs)
+        fq, fp = fitted_order(steps, dqs, span), fitted_order(steps, dps, span)
+        where = "none" if span is None else f"{fmt_ms(steps[span[0]])}-{fmt_ms(steps[span[1]])} ms"
         print(f"| {label} | {ex} | " + " | ".join(cells.get(p, "·") for p in pairs)
               + f" | {fmt_order(fq)} / {fmt_order(fp)} | {where} |")
 

@@ -1,5 +1,6 @@
 """What every hydrocosim FMU shares: variables declared from hydrocosim.interfaces, lazy
 outputs (recomputed when an input or the state changed), units in modelDescription.xml."""
+import copy
 import math
 from xml.etree.ElementTree import Element, SubElement
 
@@ -18,6 +19,7 @@ def declare(slave, variables):
     slave.specs = variables
     slave.dirty = True
     slave.initialized = False
+    slave.fresh = {}  # inputs set since the last step (a dict: the state is JSON)
     for var in variables:
         kind = Integer if var.type == "Integer" else Real
         kwargs = dict(causality=_CAUSALITY[var.causality], description=var.description)
@@ -41,6 +43,7 @@ def _setter(slave, name):
     def set_value(value):
         slave.v[name] = value
         slave.dirty = True
+        slave.fresh[name] = True  # set since the last step
     return set_value
 
 
@@ -53,6 +56,22 @@ def _output_getter(slave, name):
             slave.dirty = False
         return slave.v[name]
     return get_value
+
+
+def get_state(slave):
+    """Everything a step depends on: all variable values and the slave's state_attributes (deep copies)."""
+    return {"values": dict(slave.v),
+            "state": copy.deepcopy({name: getattr(slave, name) for name in slave.state_attributes})}
+
+
+def set_state(slave, state):
+    """Restore a get_state() result, also after a JSON round trip (tuples come back as lists)."""
+    slave.v = dict(state["values"])
+    for name, value in copy.deepcopy(state["state"]).items():
+        setattr(slave, name, value)
+    if slave.initialized:
+        slave.derive()
+    slave.dirty = True
 
 
 def vector(slave, prefix, n=3):

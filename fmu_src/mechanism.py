@@ -7,7 +7,7 @@ import math
 
 from pythonfmu import Fmi2Slave
 
-from hydrocosim_fmu_common import declare, fail, inputs_finite, to_xml_with_units, vector
+from hydrocosim_fmu_common import declare, fail, get_state, inputs_finite, set_state, to_xml_with_units, vector
 from hydrocosim_fmu_core.interfaces import mechanism_variables
 from hydrocosim_fmu_core.physics import dynamics as dyn
 from hydrocosim_fmu_core.physics.integrators import integrate_dopri
@@ -19,13 +19,17 @@ class Mechanism(Fmi2Slave):
     description = ("Serial chain of rigid links on revolute joints driven by generalized forces: "
                    "M(q) q'' + h(q, q') = Q (eq. 7) by recursive Newton-Euler and composite rigid bodies")
     to_xml = to_xml_with_units
+    _get_fmu_state = get_state
+    _set_fmu_state = set_state
+    state_attributes = ("time", "initialized", "y", "substep")
     n_links = 3
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         declare(self, mechanism_variables(self.n_links))
-        self.y = None
-        self.substep = None
+        self.y = None  # q then qd
+        self.substep = None  # last accepted substep of the integrator
+        self.time = 0.0
 
     def setup_experiment(self, start_time, *args):
         self.time = start_time
@@ -34,7 +38,8 @@ class Mechanism(Fmi2Slave):
         self.initial_state()
         self.initialized = True
 
-    def initial_state(self):
+    def derive(self):
+        """What follows from the parameters: the chain and gravity."""
         n, v = self.n_links, self.v
         inertias = []
         for k in range(1, n + 1):
@@ -50,11 +55,20 @@ class Mechanism(Fmi2Slave):
             tip=vector(self, "tip"),
         )
         self.gravity = vector(self, "g")
+
+    def initial_state(self):
+        n, v = self.n_links, self.v
+        self.derive()
+        self.substep = None
         self.y = [float(v[f"q0[{k}]"]) for k in range(1, n + 1)] + [float(v[f"qd0[{k}]"]) for k in range(1, n + 1)]
         self.dirty = True
 
     def torques(self):
         return [self.v[f"Q[{k}]"] for k in range(1, self.n_links + 1)]
+
+    def impedance(self):
+        """Per joint (K, D, dQdt): the actuators' stiffness, damping and force rate across the step."""
+        return [(self.v[f"K[{k}]"], self.v[f"D[{k}]"], self.v[f"dQdt[{k}]"]) for k in range(1, self.n_links + 1)]
 
     def compute_outputs(self):
         n, v = self.n_links, self.v
@@ -72,9 +86,13 @@ class Mechanism(Fmi2Slave):
         if bad:
             return fail(self, current_time, f"input {', '.join(bad)} is not finite")
         tau, chain, gravity = self.torques(), self.chain, self.gravity
+        imp, y0 = self.impedance(), list(self.y)
 
-        def rate(t, y):
-            return y[n:] + dyn.forward_dynamics(chain, y[:n], y[n:], tau, gravity)
+        def rate(t, y):  # Q + dQdt (t - t0) + K (q - q0) + D (qd - qd0): each actuator across the step
+            dt = t - current_time
+            torque = [tau[k] + imp[k][2] * dt + imp[k][0] * (y[k] - y0[k]) + imp[k][1] * (y[n + k] - y0[n + k])
+                      for k in range(n)]
+            return y[n:] + dyn.forward_dynamics(chain, y[:n], y[n:], torque, gravity)
 
         tol = self.v["tolerance"]
         try:

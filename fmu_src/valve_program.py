@@ -4,7 +4,7 @@ The number of channels is fixed when the FMU is built (subclass ValveProgramN, s
 """
 from pythonfmu import Fmi2Slave
 
-from hydrocosim_fmu_common import declare, to_xml_with_units
+from hydrocosim_fmu_common import declare, get_state, set_state, to_xml_with_units
 from hydrocosim_fmu_core.interfaces import TABLE, TABLE_SIZE, valve_program_variables
 from hydrocosim_fmu_core.physics.programs import table_program, triangular_program
 
@@ -13,6 +13,9 @@ class ValveProgram(Fmi2Slave):
     author = "hydrocosim"
     description = "Valve opening program: u_k(t) = sign_k u(t), triangular (paper) or piecewise-linear table"
     to_xml = to_xml_with_units
+    _get_fmu_state = get_state
+    _set_fmu_state = set_state
+    state_attributes = ("time", "initialized")
     n_channels = 3
 
     def __init__(self, **kwargs):
@@ -23,6 +26,9 @@ class ValveProgram(Fmi2Slave):
     def setup_experiment(self, start_time, *args):
         self.time = start_time
         self.dirty = True
+
+    def derive(self):
+        pass
 
     def initial_state(self):
         pass

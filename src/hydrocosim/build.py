@@ -112,7 +112,7 @@ def build_fmu(model, size=None, out_dir=DEFAULT_FMU_DIR, force=False):
         saved_path = list(sys.path)
         try:
             FmuBuilder.build_FMU(script, dest=partial.with_suffix(".fmu"), project_files=files,
-                                 canGetAndSetFMUstate=False, canSerializeFMUstate=False)
+                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         finally:
             sys.path[:] = saved_path
             for name, module in list(sys.modules.items()):  # the build imported the staged copies

@@ -35,11 +35,20 @@ def _parser():
     run.add_argument("--out", help="output folder (default: results/<scenario name>)")
     run.add_argument("--step", type=_positive, help="communication step, s")
     run.add_argument("--stop", type=_positive, help="stop time, s")
-    run.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"])
+    run.add_argument("--algorithm", choices=["jacobi", "gauss-seidel", "iterative"])
     run.add_argument("--extrapolation", type=int, choices=[0, 1, 2], help="input extrapolation order")
     run.add_argument("--propagation", choices=["feedthrough", "after-step"],
                      help="outputs at a communication point: resolved through feedthrough (default) or as read "
                           "right after the step (libcosim, fmpy's SSP runner)")
+    run.add_argument("--coupling", choices=["iqn-ils", "aitken"], help="interface solver of --algorithm iterative")
+    run.add_argument("--coupling-tolerance", type=_positive, help="relative tolerance of the coupling iteration")
+    run.add_argument("--max-iterations", type=int, help="iterations per step of --algorithm iterative")
+    run.add_argument("--adaptive", action="store_true", default=None, help="error-controlled communication step")
+    run.add_argument("--error-tolerance", type=_positive, help="relative local error per step (with --adaptive)")
+    run.add_argument("--min-step", type=_positive, help="smallest communication step, s (with --adaptive)")
+    run.add_argument("--max-step", type=_positive, help="largest communication step, s (with --adaptive)")
+    run.add_argument("--energy-correction", action="store_true", default=None,
+                     help="NEPCE-style energy correction at the power bonds (explicit schemes)")
     run.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where FMUs are built (default: build/fmus)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--no-plots", action="store_true", help="write results.csv only")
@@ -92,9 +101,14 @@ def cmd_run(args):
     from .plots import scenario_figures
     from .scenario import load_scenario
     from .simulation import co_simulate
+    options = {k: getattr(args, k) for k in ("coupling", "coupling_tolerance", "max_iterations", "adaptive",
+                                               "error_tolerance", "min_step", "max_step", "energy_correction")
+               if getattr(args, k) is not None}
+    if options.get("max_iterations", 1) < 1:
+        raise InputError("--max-iterations: must be a positive integer")
     scenario = load_scenario(args.scenario or default_scenario(), step=args.step, stop_time=args.stop,
                              algorithm=args.algorithm, extrapolation=args.extrapolation,
-                             propagation=args.propagation)
+                             propagation=args.propagation, **options)
     out = _out_dir(args, scenario)
     stale = [out / "results.csv", out / "results.partial.csv"] + (list(out.glob("fig[34]_*.png")) if out.is_dir() else [])
     for path in stale:  # nothing of an earlier run may pass for this run's output
@@ -116,6 +130,8 @@ def cmd_run(args):
     s = results.stats
     print(f"{s['steps']} steps of {s['step']:g} s ({s['algorithm']}, extrapolation {s['extrapolation']}): "
           f"wall {s['wall_time']:.2f} s, in FMUs {s['fmu_time']:.2f} s, in the master {s['master_time']:.2f} s")
+    print(f"coupling iterations {s['iterations']} (unconverged steps {s['unconverged_steps']}), rejected steps "
+          f"{s['rejected_steps']}, energy residual at the power bonds {s['energy_residual']:.3g} J")
     return 0
 
 

@@ -31,6 +31,9 @@ def check_expressible(scenario, target):
     if st.algorithm != "jacobi":
         raise InputError(f"{where}.algorithm: {target} runs fixed-step Jacobi only, the scenario asks for "
                          f"{st.algorithm!r} (use --algorithm jacobi)")
+    for key in ("adaptive", "energy_correction"):
+        if getattr(st, key):
+            raise InputError(f"{where}.{key}: {target} has no element for it; the scenario asks for it")
     if st.extrapolation != 0:
         raise InputError(f"{where}.extrapolation: {target} holds inputs constant (order 0), the scenario asks "
                          f"for order {st.extrapolation} (use --extrapolation 0)")

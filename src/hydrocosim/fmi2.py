@@ -32,11 +32,13 @@ class FmuArchive:
 class Slave:
     """One instance of an FMU with batched real get/set and its own message log."""
 
-    def __init__(self, archive, name, logging_on=True):
+    def __init__(self, archive, name, logging_on=True, log=None):
         md = archive.model_description
         self.name = name
         self.archive = archive
-        self.messages = []
+        # pythonfmu routes every instance's messages to the logger registered last, so messages are
+        # attributed by the instance name they carry, in one log shared by the slaves of a run
+        self.messages = [] if log is None else log
         self.fmu_time = 0.0
         self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=archive.unzip_dir,
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
@@ -62,6 +64,10 @@ class Slave:
     def _log(self, component, instance_name, status, category, message):
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
         self.messages.append((STATUS[status] if 0 <= status < len(STATUS) else str(status), text))
+
+    def errors(self):
+        """The messages with a status above OK, oldest first."""
+        return [m for s, m in self.messages if s != "OK"]
 
     def vr(self, names):
         return [self.archive.vrs[n] for n in names]
@@ -98,6 +104,21 @@ class Slave:
 
     def do_step(self, t, h):
         self._timed(self._fmu.doStep, t, h)
+
+    def get_state(self):
+        return self._timed(self._fmu.getFMUstate)
+
+    def set_state(self, state):
+        self._timed(self._fmu.setFMUstate, state)
+
+    def free_state(self, state):
+        self._fmu.freeFMUstate(state)
+
+    def serialize_state(self, state):
+        return bytes(self._fmu.serializeFMUstate(state))
+
+    def deserialize_state(self, data):
+        return self._fmu.deSerializeFMUstate(data)
 
     def last_error(self):
         """The most recent message with status above OK, or the most recent message."""

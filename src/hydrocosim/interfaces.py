@@ -15,6 +15,7 @@ UNITS = {
     "Pa": {"kg": 1, "m": -1, "s": -2}, "N": {"kg": 1, "m": 1, "s": -2},
     "N.m": {"kg": 1, "m": 2, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2},
     "kg.m2": {"kg": 1, "m": 2}, "kg/m3": {"kg": 1, "m": -3},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1}, "N.m/s": {"kg": 1, "m": 2, "s": -3}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
 }
 
 POSITIVE, NONNEGATIVE, FINITE = "positive", "non-negative", "finite"
@@ -84,9 +85,15 @@ def cylinder_variables():
             Var("qd", "input", "rad/s", "joint rate dq_k/dt"),
             Var("u", "input", "m2", "signed valve opening: > 0 supply to piston chamber, < 0 to rod chamber"),
             Var("Q", "output", "N.m", "generalized driving force Q_k = N_k s'_k", depends=("q",)),
-            Var("N", "output", "N", "rod force N_k = p1 F1 - p2 F2"),
-            Var("p1", "output", "Pa", "piston chamber pressure"),
-            Var("p2", "output", "Pa", "rod chamber pressure"),
+            Var("N", "output", "N", "rod force N_k = p1 F1 - p2 F2", depends=("q",)),
+            Var("p1", "output", "Pa", "piston chamber pressure", depends=("q",)),
+            Var("p2", "output", "Pa", "rod chamber pressure", depends=("q",)),
+            Var("dQ_dq", "output", "N.m/rad", "interface stiffness dQ/dq: the locked fluid, -E (F1^2/V1 + "
+                "F2^2/V2) s'^2 + N s'', less what the valve relaxes within a step", depends=("q", "u")),
+            Var("dQ_dqd", "output", "N.m.s/rad", "interface damping dQ/dqd: the valve's throttling, "
+                "-(F1^2/G1 + F2^2/G2) s'^2, as far as it acts within a step", depends=("q", "u")),
+            Var("dQ_dt", "output", "N.m/s", "rate of Q at fixed q: the valve flows, s' E (F1 Qv1/V1 - F2 Qv2/V2)",
+                depends=("q", "u")),
             Var("s", "output", "m", "rod displacement s_k, positive = extension", depends=("q",)),
             Var("sd", "output", "m/s", "rod velocity s'_k(q) dq/dt", depends=("q", "qd")),
             Var("s_prime", "output", "m/rad", "transfer function s'_k(q) = ds_k/dq_k", depends=("q",)),
@@ -127,6 +134,12 @@ def mechanism_variables(n):
     out += _vec("tip", PAPER_LINK["L"], par, "m", f"end-effector point in frame {n}")
     out.append(Var("tolerance", par, "1", "relative error tolerance of the state integration", 1e-10, check=POSITIVE))
     out += [Var(f"Q[{k}]", "input", "N.m", f"generalized force on joint {k}") for k in range(1, n + 1)]
+    out += [Var(f"K[{k}]", "input", "N.m/rad", f"stiffness dQ/dq of the actuator on joint {k}: within a step "
+                f"Q[{k}] acts as Q + K (q - q_start) + D (qd - qd_start)") for k in range(1, n + 1)]
+    out += [Var(f"D[{k}]", "input", "N.m.s/rad", f"damping dQ/dqd of the actuator on joint {k}")
+            for k in range(1, n + 1)]
+    out += [Var(f"dQdt[{k}]", "input", "N.m/s", f"rate of Q[{k}] at fixed q (within a step Q[{k}] acts as "
+                f"Q + dQdt (t - t_start) + K (q - q_start) + D (qd - qd_start))") for k in range(1, n + 1)]
     out += [Var(f"q[{k}]", "output", "rad", f"angle of joint {k}") for k in range(1, n + 1)]
     out += [Var(f"qd[{k}]", "output", "rad/s", f"rate of joint {k}") for k in range(1, n + 1)]
     out += [Var(f"qdd[{k}]", "output", "rad/s2", f"acceleration of joint {k}",

@@ -12,9 +12,12 @@ from . import interfaces
 from .errors import InputError
 from .physics import kinematics as kin
 
-ALGORITHMS = ("jacobi", "gauss-seidel")
+ALGORITHMS = ("jacobi", "gauss-seidel", "iterative")
+COUPLINGS = ("iqn-ils", "aitken")
 PROPAGATIONS = ("feedthrough", "after-step")
-SIMULATION_KEYS = {"stop_time", "step", "algorithm", "extrapolation", "order", "start_time", "propagation"}
+SIMULATION_KEYS = {"stop_time", "step", "algorithm", "extrapolation", "order", "start_time", "propagation",
+                   "coupling", "coupling_tolerance", "max_iterations", "adaptive", "error_tolerance",
+                   "min_step", "max_step", "energy_correction"}
 INSTANCE_KEYS = {"model", "fmu", "links", "channels", "parameters", "inputs", "description"}
 TOP_KEYS = {"description", "simulation", "instances", "connections", "record", "reference"}
 REFERENCE_KEYS = {"rtol", "method"}
@@ -70,6 +73,14 @@ class Settings:
     order: list | None = None
     start_time: float = 0.0
     propagation: str = "feedthrough"
+    coupling: str = "iqn-ils"          # interface solver of the iterative algorithm
+    coupling_tolerance: float = 1e-8   # relative change of the held inputs that ends the iteration
+    max_iterations: int = 30
+    adaptive: bool = False             # error-controlled communication step
+    error_tolerance: float = 1e-4      # relative local error per step, when adaptive
+    min_step: float = 1e-6
+    max_step: float = 0.05
+    energy_correction: bool = False    # NEPCE-style energy correction at the power bonds
 
 
 @dataclass
@@ -242,7 +253,8 @@ def _check_volumes(chk, scenario):
             chk.fail(f"instances.{inst.name}.parameters.p_tank", "must be below p_supply")
 
 
-def load_scenario(path, step=None, stop_time=None, algorithm=None, extrapolation=None, propagation=None):
+def load_scenario(path, step=None, stop_time=None, algorithm=None, extrapolation=None, propagation=None,
+                  **options):
     """Read and check a scenario file; keyword arguments override its [simulation] settings."""
     path = Path(path)
     chk = _Checker(path)
@@ -267,13 +279,33 @@ def load_scenario(path, step=None, stop_time=None, algorithm=None, extrapolation
         settings.extrapolation = sim["extrapolation"]
     if "propagation" in sim:
         settings.propagation = sim["propagation"]
+    for key in ("coupling_tolerance", "error_tolerance", "min_step", "max_step"):
+        if key in sim:
+            setattr(settings, key, float(chk.number(sim[key], f"simulation.{key}", positive=True)))
+    if "max_iterations" in sim:
+        settings.max_iterations = chk.number(sim["max_iterations"], "simulation.max_iterations", positive=True,
+                                             integer=True)
+    for key in ("adaptive", "energy_correction"):
+        if key in sim:
+            if not isinstance(sim[key], bool):
+                chk.fail(f"simulation.{key}", f"must be true or false, got {sim[key]!r}")
+            setattr(settings, key, sim[key])
+    if "coupling" in sim:
+        settings.coupling = sim["coupling"]
+    unknown = set(options) - set(vars(Settings()))
+    if unknown:
+        raise TypeError(f"unknown settings {sorted(unknown)}")
     overrides = {"step": step, "stop_time": stop_time, "algorithm": algorithm, "extrapolation": extrapolation,
-                 "propagation": propagation}
+                 "propagation": propagation, **options}
     for key, value in overrides.items():
         if value is not None:
             setattr(settings, key, value)
     if settings.algorithm not in ALGORITHMS:
         chk.fail("simulation.algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {settings.algorithm!r}")
+    if settings.coupling not in COUPLINGS:
+        chk.fail("simulation.coupling", f"must be one of {', '.join(COUPLINGS)}, got {settings.coupling!r}")
+    if settings.min_step > settings.max_step:
+        chk.fail("simulation.min_step", f"must not exceed simulation.max_step ({settings.max_step})")
     if settings.propagation not in PROPAGATIONS:
         chk.fail("simulation.propagation", f"must be one of {', '.join(PROPAGATIONS)}, got {settings.propagation!r}")
     if isinstance(settings.extrapolation, bool) or settings.extrapolation not in (0, 1, 2):

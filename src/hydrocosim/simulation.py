@@ -14,12 +14,26 @@ from functools import lru_cache
 import numpy as np
 
 from .build import DEFAULT_FMU_DIR, build_fmu
+from .coupling import SOLVERS, PIController
 from .errors import InputError, SimulationError
 from .fmi2 import FmuArchive, Slave
 from .results import Results
 
 
-@lru_cache(maxsize=64)
+@lru_cache(maxsize=256)
+def point_weights(nodes, x):
+    """Weights w_i so that sum w_i y(x_i) is the polynomial through nodes x_i evaluated at x."""
+    weights = []
+    for i, xi in enumerate(nodes):
+        w = 1.0
+        for j, xj in enumerate(nodes):
+            if j != i:
+                w *= (x - xj) / (xi - xj)
+        weights.append(w)
+    return tuple(weights)
+
+
+@lru_cache(maxsize=256)
 def hold_weights(nodes):
     """Weights w_i so that sum w_i y(x_i) is the mean over [0, 1] of the polynomial through nodes x_i."""
     weights = []
@@ -31,6 +45,105 @@ def hold_weights(nodes):
         integral = np.polyint(poly)
         weights.append(float(integral(1.0) - integral(0.0)))
     return tuple(weights)
+
+
+class History:
+    """Connection values at the latest communication points, newest first, and the hold rule."""
+
+    def __init__(self, values, t, order, rtol):
+        self.values, self.times, self.order = [values.copy()], [t], order
+        self.peak = np.abs(values)
+        self.rtol = rtol
+
+    @property
+    def latest(self):
+        return self.values[0]
+
+    def push(self, values, t):
+        self.values.insert(0, values.copy())
+        self.times.insert(0, t)
+        del self.values[3:], self.times[3:]
+        self.peak = np.maximum(self.peak, np.abs(values))
+
+    def nodes(self, t, h):
+        k = min(self.order, len(self.values) - 1)
+        return tuple((ht - t) / h for ht in self.times[:k + 1])
+
+    def weights(self, t, h, fresh):
+        """Hold weights over [t, t + h]: on past points, or on the end value (first) and past points."""
+        past = self.nodes(t, h)
+        return hold_weights((1.0,) + past[:len(past) - 1]) if fresh else hold_weights(past)
+
+    def combine(self, weights, i=None):
+        """sum_j weights[j] * values[j] (of connection i, or of all)."""
+        if i is None:
+            return sum((w * v for w, v in zip(weights, self.values)), np.zeros_like(self.values[0]))
+        return sum(w * v[i] for w, v in zip(weights, self.values))
+
+    def scale(self, values):
+        """Per-connection scale for relative tests: |value| or the largest seen, never zero."""
+        return np.maximum(np.maximum(np.abs(values), self.peak), 1e-12)
+
+    def error(self, t, h, values, rtol):
+        """Scaled difference between the extrapolation of the history to t + h and the computed values."""
+        predicted = self.combine(point_weights(self.nodes(t, h), 1.0))
+        return float(np.sqrt(np.mean(((values - predicted) / (rtol * self.scale(values))) ** 2)))
+
+
+def power_bonds(scenario):
+    """(effort connection, flow connection) for each cylinder on a joint: Gk.Q -> arm.Q[j], arm.qd[j] -> Gk.qd."""
+    into = {c.dst: i for i, c in enumerate(scenario.connections)}
+    bonds = []
+    for i, c in enumerate(scenario.connections):
+        inst = scenario.instances[c.src[0]]
+        if inst.model == "HydraulicCylinder" and c.src[1] == "Q":
+            flow = into.get((c.src[0], "qd"))
+            if flow is not None:
+                f = scenario.connections[flow]
+                if f.src[0] == c.dst[0] and f.src[1] == "qd" + c.dst[1][1:]:
+                    bonds.append((i, flow))
+    return bonds
+
+
+def bond_residuals(bonds, start, end, held, h):
+    """Energy residual of each power bond over a step: what the effort side gave (its own torque, the
+    flow it was held at) minus what the flow side received (the torque it was held at, its own rate)."""
+    out = np.zeros(len(bonds))
+    for b, (e, f) in enumerate(bonds):
+        given = 0.5 * (start[e] + end[e]) * held[f] * h
+        received = held[e] * 0.5 * (start[f] + end[f]) * h
+        out[b] = given - received
+    return out
+
+
+def energy_error(residual, bonds, start, end, held, h, rtol):
+    """ECCO-style scaled error: the bond residuals against the energy the bonds carried in the step."""
+    if not bonds:
+        return 0.0
+    carried = sum(abs(held[e] * 0.5 * (start[f] + end[f]) * h) for e, f in bonds)
+    return float(np.sum(np.abs(residual)) / (rtol * carried + 1e-12))
+
+
+class EnergyCorrection:
+    """NEPCE-style: the energy a bond's residual created in one step is taken back in the next by
+    correcting the torque the flow side is held at, dQ = -dE / (h qd), limited to a tenth of |Q|."""
+
+    def __init__(self, scenario, bonds):
+        self.bonds = bonds
+        self.pending = np.zeros(len(bonds))
+        self.receivers = {scenario.connections[e].dst[0] for e, _ in bonds}
+
+    def observe(self, residual):
+        self.pending = residual.copy()
+
+    def apply(self, name, held, h):
+        if name not in self.receivers:
+            return
+        for b, (e, f) in enumerate(self.bonds):
+            qd = held[f]
+            if abs(qd) > 1e-9:
+                dq = self.pending[b] / (h * qd)
+                held[e] += float(np.clip(dq, -0.1 * abs(held[e]), 0.1 * abs(held[e])))
 
 
 def propagation_levels(scenario):
@@ -70,13 +183,14 @@ class Master:
     def __init__(self, scenario, fmu_dir=DEFAULT_FMU_DIR, logging_on=True):
         self.scenario = scenario
         self.archives, self.slaves = {}, {}
+        self.log = []  # (status, message) of every FMU of the run
         self.levels = propagation_levels(scenario)
         try:
             for inst in scenario.instances.values():
                 path = inst.fmu_path or build_fmu(inst.model, inst.size, fmu_dir)
                 if path not in self.archives:
                     self.archives[path] = FmuArchive(path)
-                self.slaves[inst.name] = Slave(self.archives[path], inst.name, logging_on)
+                self.slaves[inst.name] = Slave(self.archives[path], inst.name, logging_on, log=self.log)
         except BaseException:
             self.close()
             raise
@@ -142,82 +256,158 @@ class Master:
         for inst, (cols, vrs) in self.record_plan:
             row[cols] = self.slaves[inst].get_real(vrs)
 
+    def set_inputs(self, name, held):
+        """Set every connected input of instance `name` from held[connection]."""
+        for _, idx, vrs in self.inputs_of[name]:
+            self.slaves[name].set_real(vrs, [held[i] for i in idx])
+
+    def save(self):
+        return {name: slave.get_state() for name, slave in self.slaves.items()}
+
+    def restore(self, saved):
+        for name, state in saved.items():
+            self.slaves[name].set_state(state)
+
+    def release(self, saved):
+        for name, state in saved.items():
+            self.slaves[name].free_state(state)
+
+    def explicit_step(self, t, h, hist, held):
+        """One Jacobi or Gauss-Seidel step; held[i] gets the value connection i was held at."""
+        st = self.scenario.settings
+        gauss_seidel = st.algorithm == "gauss-seidel"
+        order = st.order if gauss_seidel else list(self.scenario.instances)
+        w_past, w_fresh = hist.weights(t, h, fresh=False), hist.weights(t, h, fresh=True)
+        explicit = hist.combine(w_past)
+        fresh = {}
+        stepped = set()
+        for name in order:
+            for _, idx, _ in self.inputs_of[name]:
+                for i in idx:
+                    src = self.scenario.connections[i].src[0]
+                    held[i] = (w_fresh[0] * fresh[i] + hist.combine(w_fresh[1:], i)
+                               if gauss_seidel and src in stepped else explicit[i])
+            if self.energy_correction is not None:
+                self.energy_correction.apply(name, held, h)
+            self.set_inputs(name, held)
+            self.slaves[name].do_step(t, h)
+            stepped.add(name)
+            if gauss_seidel:
+                for _, idx, vrs in self.outputs_of[name]:
+                    fresh.update(zip(idx, self.slaves[name].get_real(vrs)))
+        return 0
+
+    def iterative_step(self, t, h, hist, held, saved):
+        """Strong coupling: repeat the step with rollback until the held inputs are the hold rule
+        applied to the end-of-step outputs; returns the number of iterations."""
+        st = self.scenario.settings
+        w_fresh = hist.weights(t, h, fresh=True)
+        x = hist.combine(hist.weights(t, h, fresh=False))
+        self.solver.reset()
+        values = np.zeros(len(x))
+        for it in range(1, st.max_iterations + 1):
+            if it > 1:
+                self.restore(saved)
+            for name in self.scenario.instances:
+                self.set_inputs(name, x)
+                self.slaves[name].do_step(t, h)
+            self.propagate(values)
+            hx = w_fresh[0] * values + hist.combine(w_fresh[1:])
+            if np.max(np.abs(hx - x) / hist.scale(hx)) <= st.coupling_tolerance:
+                break
+            x = self.solver.update(x, hx)
+        else:
+            self.unconverged += 1
+        held[:] = x
+        return it
+
     def run(self, progress=None):
         """Simulate to the stop time; returns Results (complete=False if an FMU refused a step)."""
-        st = self.scenario.settings
-        t0, t_end, h = st.start_time, st.stop_time, st.step
-        n_steps = max(1, int(np.ceil((t_end - t0) / h - 1e-9)))
-        times = np.minimum(t0 + h * np.arange(n_steps + 1), t_end)
-        times[-1] = t_end
-        order = st.order if st.algorithm == "gauss-seidel" else list(self.scenario.instances)
-        gauss_seidel = st.algorithm == "gauss-seidel"
-        rank = {name: i for i, name in enumerate(order)}
-        conns = self.scenario.connections
-        n_conn = len(conns)
-        data = np.full((n_steps + 1, len(self.scenario.record)), np.nan)
+        sc = self.scenario
+        st = sc.settings
+        t, t_end = st.start_time, st.stop_time
+        n_conn = len(sc.connections)
         wall0 = time.perf_counter()
-
         for slave in self.slaves.values():
-            slave.enter_initialization(t0, t_end)
+            slave.enter_initialization(t, t_end)
         self._set_parameters()
+        values = np.zeros(n_conn)
+        self.propagate(values)  # connected inputs get their initial values in initialization mode
         for slave in self.slaves.values():
             slave.exit_initialization()
-        values = np.zeros(n_conn)
         self.propagate(values)
-        self.record(data[0])
-        history = [values.copy()]  # newest first: source values at t_n, t_n-1, ...
-        hist_times = [t0]
-        fresh = np.zeros(n_conn)
-        done, error = 0, None
+        row = np.empty(len(sc.record))
+        self.record(row)
+        times, rows = [t], [row]
+        hist = History(values, t, st.extrapolation, st.coupling_tolerance)
+        bonds = power_bonds(sc)
+        self.solver = SOLVERS[st.coupling]() if st.algorithm == "iterative" else None
+        self.energy_correction = EnergyCorrection(sc, bonds) if st.energy_correction else None
+        controller = PIController(st.extrapolation, st.min_step, st.max_step) if st.adaptive else None
+        h = st.step
+        iterations = rejected = 0
+        self.unconverged = 0
+        energy_residual = 0.0
+        error = None
+        held = np.zeros(n_conn)
+        stop = t_end - 1e-12 * max(1.0, abs(t_end))
         try:
-            for n in range(n_steps):
-                t, h_n = times[n], times[n + 1] - times[n]
-                k = min(st.extrapolation, len(history) - 1)
-                past = tuple((ht - t) / h_n for ht in hist_times[:k + 1])
-                w_past = hold_weights(past)
-                w_fresh = hold_weights((1.0,) + past[:k])
-                stepped = set()
-                for name in order:
-                    for _, idx, vrs in self.inputs_of[name]:
-                        held = []
-                        for i in idx:
-                            if gauss_seidel and conns[i].src[0] in stepped:
-                                held.append(w_fresh[0] * fresh[i] + sum(w * history[j][i] for j, w in
-                                                                        enumerate(w_fresh[1:])))
-                            else:
-                                held.append(sum(w * history[j][i] for j, w in enumerate(w_past)))
-                        self.slaves[name].set_real(vrs, held)
-                    self.slaves[name].do_step(t, h_n)
-                    stepped.add(name)
-                    if gauss_seidel and rank[name] < len(order) - 1:
-                        for _, idx, vrs in self.outputs_of[name]:
-                            fresh[idx] = self.slaves[name].get_real(vrs)
-                values = np.zeros(n_conn)
-                if st.propagation == "feedthrough":
-                    self.propagate(values)
-                    self.record(data[n + 1])
-                else:  # what the peers record: the outputs as read right after the step
-                    self.record(data[n + 1])
-                    self.transfer(values)
-                history.insert(0, values)
-                hist_times.insert(0, times[n + 1])
-                del history[3:], hist_times[3:]
-                done = n + 1
+            while t < stop:
+                if controller:
+                    t_next = t_end if t + 1.000001 * h >= t_end else t + h
+                else:  # fixed step: the grid t0 + n h, as the reference's, free of accumulated round-off
+                    t_next = min(st.start_time + len(times) * st.step, t_end)
+                    t_next = t_end if t_end - t_next < 1e-6 * st.step else t_next
+                h_n = t_next - t
+                saved = self.save() if (controller or self.solver) else None
+                try:
+                    if self.solver:
+                        iterations += self.iterative_step(t, h_n, hist, held, saved)
+                    else:
+                        self.explicit_step(t, h_n, hist, held)
+                    values = np.zeros(n_conn)
+                    row = np.empty(len(sc.record))
+                    if st.propagation == "feedthrough":
+                        self.propagate(values)
+                        self.record(row)
+                    else:  # what the peers record: the outputs as read right after the step
+                        self.record(row)
+                        self.transfer(values)
+                    residual = bond_residuals(bonds, hist.latest, values, held, h_n)
+                    if controller:
+                        err = max(hist.error(t, h_n, values, st.error_tolerance),
+                                  energy_error(residual, bonds, hist.latest, values, held, h_n, st.error_tolerance))
+                        if err > 1.0 and h_n > st.min_step * (1 + 1e-9):
+                            self.restore(saved)
+                            rejected += 1
+                            h = controller.reject(h_n, err)
+                            continue
+                        h = controller.accept(h_n, err)
+                finally:
+                    if saved:
+                        self.release(saved)
+                if self.energy_correction is not None:
+                    self.energy_correction.observe(residual)
+                energy_residual += float(np.sum(residual))
+                t = t_next
+                hist.push(values, t)
+                times.append(t)
+                rows.append(row)
                 if progress is not None:
-                    progress(done, n_steps)
+                    progress(t - st.start_time, t_end - st.start_time)
         except Exception as exc:  # an FMU refused a call: keep what was computed
-            failing = next((s for s in self.slaves.values() if s.messages and s.last_error() and
-                            any(st_ != "OK" for st_, _ in s.messages)), None)
-            detail = failing.last_error() if failing else str(exc)
-            error = f"step at t = {times[done]:.9g} s failed: {detail}"
+            errors = [m for s_, m in self.log if s_ != "OK"]
+            detail = errors[-1] if errors else f"{type(exc).__name__}: {exc}"
+            error = f"step at t = {t:.9g} s failed: {detail}"
         wall = time.perf_counter() - wall0
         fmu_time = sum(s.fmu_time for s in self.slaves.values())
-        stats = {"steps": done, "step": h, "algorithm": st.algorithm, "extrapolation": st.extrapolation,
-                 "propagation": st.propagation,
-                 "wall_time": wall, "fmu_time": fmu_time, "master_time": wall - fmu_time,
-                 "error": error}
-        return Results(times[:done + 1], [f"{i}.{v}" for i, v in self.scenario.record], data[:done + 1],
-                       stats, complete=error is None)
+        stats = {"steps": len(times) - 1, "step": st.step, "algorithm": st.algorithm,
+                 "extrapolation": st.extrapolation, "propagation": st.propagation,
+                 "iterations": iterations, "unconverged_steps": self.unconverged, "rejected_steps": rejected,
+                 "energy_residual": energy_residual,
+                 "wall_time": wall, "fmu_time": fmu_time, "master_time": wall - fmu_time, "error": error}
+        return Results(np.array(times), [f"{i}.{v}" for i, v in sc.record], np.array(rows), stats,
+                       complete=error is None)
 
     def close(self):
         for slave in self.slaves.values():

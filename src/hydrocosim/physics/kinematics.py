@@ -64,6 +64,26 @@ def transfer_function(q, a, L, b, c=IDENTITY):
     return -dot(r, matvec(joint_transform_derivative(q, c), w)) / length
 
 
+def joint_transform_second_derivative(q, c=IDENTITY):
+    """T''_k(q) = R_z''(q)^T C_k^T."""
+    cq, sq = math.cos(q), math.sin(q)
+    ddz = ((-cq, sq, 0.0), (-sq, -cq, 0.0), (0.0, 0.0, 0.0))
+    return transpose(matmul(c, ddz))
+
+
+def transfer_function_derivative(q, a, L, b, c=IDENTITY):
+    """s''_k(q) = d s'_k / dq = (r'.r' + r.r'') / |r| - (r.r')^2 / |r|^3 with r' = -T' w, r'' = -T'' w."""
+    w = sub(a, L)
+    r = sub(b, matvec(joint_transform(q, c), w))
+    r1 = matvec(joint_transform_derivative(q, c), w)
+    r2 = matvec(joint_transform_second_derivative(q, c), w)
+    length = norm(r)
+    if length == 0.0:
+        raise ValueError("cylinder hinges coincide: |r_k| = 0")
+    rr1 = -dot(r, r1)
+    return (dot(r1, r1) - dot(r, r2)) / length - rr1 * rr1 / length ** 3
+
+
 def cylinder_kinematics(q, a, L, b, d, c=IDENTITY):
     """(s_k, s'_k) together, sharing one evaluation of r_k (eq. 6)."""
     w = sub(a, L)

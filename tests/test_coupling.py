@@ -1,0 +1,83 @@
+"""Strong coupling and step control: the interface solvers, the PI controller's accept/reject logic,
+and the iterative and adaptive master on the seed scenario against the monolithic reference."""
+import numpy as np
+import pytest
+
+from conftest import SEED
+from hydrocosim.coupling import IQNILS, Aitken, PIController
+from hydrocosim.reference import solve_reference
+from hydrocosim.scenario import load_scenario
+from hydrocosim.simulation import co_simulate
+
+JOINTS = ("arm.q[1]", "arm.q[2]", "arm.q[3]")
+
+
+@pytest.mark.parametrize("solver", [Aitken, IQNILS])
+def test_interface_solvers_find_a_fixed_point_plain_iteration_cannot(solver):
+    """x = H(x) with H linear, eigenvalues in [-3, 0.5]: plain iteration diverges, both converge."""
+    rng = np.random.default_rng(3)
+    basis, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    a = basis @ np.diag([-3.0, -2.0, -1.0, 0.0, 0.3, 0.5]) @ basis.T
+    b = rng.normal(size=6)
+    exact = np.linalg.solve(np.eye(6) - a, b)
+    s, x = solver(), np.zeros(6)
+    for k in range(200):
+        x = s.update(x, a @ x + b)
+        if np.linalg.norm(a @ x + b - x) < 1e-12:
+            break
+    assert np.allclose(x, exact, atol=1e-9)
+    if solver is IQNILS:
+        assert k <= 8  # a linear map: the least-squares Jacobian is exact after n columns
+
+
+def test_pi_controller_accepts_grows_and_rejects_shrinks():
+    c = PIController(order=1, h_min=1e-5, h_max=1e-2)
+    assert c.accept(1e-3, 0.01) > 1e-3          # a small error lets the step grow
+    assert c.accept(1e-3, 0.01) <= 2e-3         # but at most by the growth limit
+    assert c.accept(1e-3, 0.99) < 1e-3          # close to the tolerance: shrink a little
+    assert c.reject(1e-3, 50.0) == pytest.approx(0.2e-3)  # far off: cut to the limit
+    assert c.reject(1e-3, 1.5) < 0.9e-3
+    assert c.accept(9e-3, 1e-6) == 1e-2 and c.reject(2e-5, 1e6) == 1e-5  # bounded by h_min, h_max
+
+
+@pytest.fixture(scope="module")
+def reference_1s():
+    sc = load_scenario(SEED, stop_time=1.0)
+    return solve_reference(sc, times=np.linspace(0.0, 1.0, 1001))
+
+
+def error(res, ref):
+    return max(float(np.max(np.abs(np.interp(ref.time, res.time, res[n]) - ref[n]))) for n in JOINTS)
+
+
+@pytest.mark.parametrize("coupling", ["iqn-ils", "aitken"])
+def test_iterative_coupling_converges_and_is_accurate(fmu_dir, reference_1s, coupling):
+    sc = load_scenario(SEED, stop_time=1.0, step=1e-3, algorithm="iterative", extrapolation=1, coupling=coupling)
+    res = co_simulate(sc, fmu_dir=fmu_dir)
+    s = res.stats
+    assert s["unconverged_steps"] == 0 and s["iterations"] >= 2 * s["steps"]
+    assert error(res, reference_1s) < 2e-5  # measured 4.6e-6 (old cylinder form); Jacobi ZOH at 1 ms diverges
+
+
+def test_iterative_coupling_beats_one_pass(fmu_dir, reference_1s):
+    """The same step and hold rule without iterating (Jacobi) is less accurate than iterating."""
+    kw = dict(stop_time=1.0, step=2e-3, extrapolation=1)
+    it = co_simulate(load_scenario(SEED, algorithm="iterative", **kw), fmu_dir=fmu_dir)
+    jac = co_simulate(load_scenario(SEED, algorithm="jacobi", **kw), fmu_dir=fmu_dir)
+    assert error(it, reference_1s) < 0.2 * error(jac, reference_1s)
+
+
+def test_adaptive_step_varies_rejects_and_follows_its_tolerance(fmu_dir):
+    errors = []
+    for tol in (1e-3, 2e-4):
+        sc = load_scenario(SEED, stop_time=1.0, step=1e-3, algorithm="gauss-seidel", extrapolation=2,
+                           adaptive=True, error_tolerance=tol, min_step=1e-5, max_step=0.02)
+        res = co_simulate(sc, fmu_dir=fmu_dir)
+        steps = np.diff(res.time)
+        assert res.stats["rejected_steps"] >= 1      # the controller did reject (at the program's kinks)
+        assert steps.max() > 20 * steps.min()       # and varied the step
+        assert res.time[-1] == 1.0
+        ref = solve_reference(sc, times=res.time)
+        errors.append(max(float(np.max(np.abs(res[n] - ref[n]))) for n in JOINTS))
+    assert errors[0] < 5e-5                          # measured 6.1e-6 at 1e-3
+    assert errors[1] < errors[0] / 3                 # a tighter tolerance buys accuracy
