@@ -34,7 +34,7 @@ def main():
         ref = solve_reference(base, rtol=rtol)
         print(f"| monolithic reference, Radau, rtol {rtol:g} | {energy_drift(ref, base, tau):.2e} | "
               f"{time.perf_counter() - t0:.1f} |", flush=True)
-    for algorithm, extrapolations in (("gauss-seidel", (0, 1, 2)), ("jacobi", (0,))):
+    for algorithm, extrapolations in (("gauss-seidel", (0, 1, 2)), ("jacobi", (0, 1)), ("iterative", (1,))):
         for extrapolation in extrapolations:
             for h in args.steps:
                 sc = load_scenario(SEED, stop_time=12.0, step=h, algorithm=algorithm, extrapolation=extrapolation)

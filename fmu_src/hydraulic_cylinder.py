@@ -1,10 +1,8 @@
 """HydraulicCylinder FMU: one valve-controlled cylinder G_k turning joint k (paper eqs. 1-6).
 
-Over a step the chamber pressures follow eqs. 4-5 with the held rod velocity (adaptive TR-BDF2, the
-volume taken at its logarithmic mean over the step, so that a locked chamber is exact). Each pressure
-is kept with the volume it belongs to: at any other configuration q the exact locked-fluid law
-p - E ln(V / V_ref) applies, so the fluid mass is conserved whatever the coupling, and p1, p2, Q
-follow the input q directly. The outputs dQ_dq, dQ_dqd let a Mechanism model the actuator across a step.
+Over a step the chamber pressures follow eqs. 4-5 with the held joint angle and rate (adaptive
+TR-BDF2, closed-form implicit stages). The outputs dQ_dq, dQ_dqd, dQ_dt describe how Q would change
+across a step, for a Mechanism that models its actuators across a step (inputs K, D, dQdt).
 """
 import math
 
@@ -23,13 +21,12 @@ class HydraulicCylinder(Fmi2Slave):
     to_xml = to_xml_with_units
     _get_fmu_state = get_state
     _set_fmu_state = set_state
-    state_attributes = ("time", "initialized", "p", "vol_ref", "substeps", "last_step", "fresh")
+    state_attributes = ("time", "initialized", "p1", "p2", "substeps", "last_step")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         declare(self, cylinder_variables())
-        self.p = None  # chamber pressures at the volumes vol_ref
-        self.vol_ref = None
+        self.p1 = self.p2 = None
         self.substeps = [None, None]  # last accepted substep of each chamber's integrator
         self.last_step = 0.0
         self.time = 0.0
@@ -48,64 +45,44 @@ class HydraulicCylinder(Fmi2Slave):
 
     def initial_state(self):
         self.derive()
-        self.p = [float(self.v["p1_0"]), float(self.v["p2_0"])]
+        self.p1, self.p2 = float(self.v["p1_0"]), float(self.v["p2_0"])
         self.substeps, self.last_step = [None, None], 0.0
-        try:  # p1_0, p2_0 hold at the initial configuration
-            self.vol_ref = list(self.volumes(self.kinematics()[0]))
-        except ValueError:  # not a valid configuration (yet): the first step's fixes it
-            self.vol_ref = None
         self.dirty = True
 
     def kinematics(self):
         a, L, b, d, c = self.geometry
         return kin.cylinder_kinematics(self.v["q"], a, L, b, d, c)
 
-    def volumes(self, s):
-        v = self.v
-        return hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
-
-    def pressures(self, vols):
-        """The chamber pressures at the volumes vols: locked compression from vol_ref."""
-        if self.vol_ref is None:
-            return list(self.p)
-        return [hyd.locked_compression(p, v0, v1, self.v["E"]) for p, v0, v1 in zip(self.p, self.vol_ref, vols)]
-
-    def current_volumes(self, s):
-        """The volumes the outputs refer to: at the input q if it was set since the step, else where the
-        step's held rod velocity has carried the piston (the input q belongs to the step's start)."""
-        if "q" in self.fresh or self.vol_ref is None:
-            return self.volumes(s)
-        return tuple(self.vol_ref)
-
     def compute_outputs(self):
         v = self.v
         try:
             s, sp = self.kinematics()
-            a, L, b, d, c = self.geometry
+            a, L, b, _, c = self.geometry
             spp = kin.transfer_function_derivative(v["q"], a, L, b, c)
         except ValueError:  # hinges coincide at this q: no force direction; doStep refuses such a q
             s, sp, spp = -v["d"], 0.0, 0.0
-        vols = self.current_volumes(s)
-        p1, p2 = self.pressures(vols) if min(vols) > 0.0 else self.p
+        p1, p2 = self.p1, self.p2
         v["s"], v["s_prime"], v["sd"] = s, sp, sp * v["qd"]
         v["p1"], v["p2"] = p1, p2
         v["N"] = kin.rod_force(p1, p2, v["F1"], v["F2"])
         v["Q"] = kin.generalized_force(v["N"], sp)
+        vols = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
         v["vol1"], v["vol2"] = vols
         v["Qv1"], v["Qv2"] = hyd.valve_flows(v["u"], p1, p2, v["p_supply"], v["p_tank"], v["mu"], v["rho"])
-        # the actuator across a step: each chamber a spring E F^2 s'^2 / V relaxing through its valve
-        stiff, damp = [], 0.0
-        for p, vol, area, src in zip((p1, p2), vols, (v["F1"], v["F2"]),
-                                     hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"])):
-            rate = v["E"] * area * area / vol if vol > 0.0 else 0.0
-            g = hyd.orifice_conductance(abs(v["u"]), src, p, v["mu"], v["rho"])
-            spring, damper = hyd.maxwell_weights(v["E"] * g / vol if vol > 0.0 else 0.0, self.last_step)
-            stiff.append(rate * spring)
-            damp -= (area * area / g if g > 0.0 else 0.0) * damper * sp * sp
+        # across a step each chamber is a spring E F^2 s'^2 / V relaxing through its valve (Maxwell)
+        stiff, damp, rate_q = [], 0.0, 0.0
+        if min(vols) > 0.0:
+            for p, vol, area, src, flow in zip((p1, p2), vols, (v["F1"], v["F2"]),
+                                               hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"]),
+                                               (v["Qv1"], -v["Qv2"])):
+                g = hyd.orifice_conductance(abs(v["u"]), src, p, v["mu"], v["rho"])
+                spring, damper = hyd.maxwell_weights(v["E"] * g / vol, self.last_step)
+                stiff.append(v["E"] * area * area / vol * spring)
+                damp -= (area * area / g if g > 0.0 else 0.0) * damper * sp * sp
+                rate_q += sp * v["E"] * area * flow / vol
         v["dQ_dq"] = hyd.locked_stiffness(v["N"], sp, spp, stiff)
         v["dQ_dqd"] = damp
-        v["dQ_dt"] = sp * v["E"] * (v["F1"] * v["Qv1"] / vols[0] - v["F2"] * v["Qv2"] / vols[1]) \
-            if min(vols) > 0.0 else 0.0
+        v["dQ_dt"] = rate_q
 
     def do_step(self, current_time, step_size):
         v = self.v
@@ -117,34 +94,23 @@ class HydraulicCylinder(Fmi2Slave):
         except ValueError as error:
             return fail(self, current_time, f"{error} at q = {v['q']:.6g} rad")
         sd = sp * v["qd"]
-        # held inputs stand for the step: q at its middle, qd its mean rate, so the piston starts at s - sd h/2
-        s_start = s - 0.5 * sd * step_size
-        vols = self.volumes(s_start)
-        if min(vols) <= 0.0:
-            return fail(self, current_time, f"chamber volume is not positive (V1 + F1 s = {vols[0]:.6g} m3, "
-                                            f"V2 - F2 s = {vols[1]:.6g} m3 at s = {s_start:.6g} m)")
-        p = self.pressures(vols)
+        vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
+        if vol1 <= 0.0 or vol2 <= 0.0:
+            return fail(self, current_time, f"chamber volume is not positive (V1 + F1 s = {vol1:.6g} m3, "
+                                            f"V2 - F2 s = {vol2:.6g} m3 at s = {s:.6g} m)")
+        src1, src2 = hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"])
         k = v["mu"] * abs(v["u"]) * math.sqrt(2.0 / v["rho"])
         atol = v["tolerance"] * v["p_supply"]
-        new, ends, substeps = [], [], []
         try:
-            for i, src in enumerate(hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"])):
-                rate_in = (-v["F1"] * sd, v["F2"] * sd)[i]  # the piston's share of the chamber's inflow
-                end = vols[i] - rate_in * step_size
-                if end <= 0.0:
-                    return fail(self, current_time, f"chamber {i + 1} would empty within the step "
-                                                    f"(volume {vols[i]:.6g} m3, rod velocity {sd:.6g} m/s)")
-                pi, sub, _ = hyd.integrate_chamber(p[i], step_size, v["E"] / hyd.log_mean(vols[i], end), k, src,
-                                                   rate_in, atol, self.substeps[i])
-                new.append(pi)
-                ends.append(end)
-                substeps.append(sub)
+            p1, sub1, _ = hyd.integrate_chamber(self.p1, step_size, v["E"] / vol1, k, src1, -v["F1"] * sd, atol,
+                                                self.substeps[0])
+            p2, sub2, _ = hyd.integrate_chamber(self.p2, step_size, v["E"] / vol2, k, src2, v["F2"] * sd, atol,
+                                                self.substeps[1])
         except (ArithmeticError, ValueError) as error:
             return fail(self, current_time, f"pressure integration failed: {error}")
-        if not all(math.isfinite(x) for x in new):
+        if not (math.isfinite(p1) and math.isfinite(p2)):
             return fail(self, current_time, "chamber pressure is not finite")
-        self.p, self.vol_ref, self.substeps = new, ends, substeps
-        self.fresh.pop("q", None)
+        self.p1, self.p2, self.substeps = p1, p2, [sub1, sub2]
         self.last_step = step_size
         self.time = current_time + step_size
         self.dirty = True

@@ -19,7 +19,6 @@ def declare(slave, variables):
     slave.specs = variables
     slave.dirty = True
     slave.initialized = False
-    slave.fresh = {}  # inputs set since the last step (a dict: the state is JSON)
     for var in variables:
         kind = Integer if var.type == "Integer" else Real
         kwargs = dict(causality=_CAUSALITY[var.causality], description=var.description)
@@ -43,7 +42,6 @@ def _setter(slave, name):
     def set_value(value):
         slave.v[name] = value
         slave.dirty = True
-        slave.fresh[name] = True  # set since the last step
     return set_value
 
 

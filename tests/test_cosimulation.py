@@ -68,11 +68,10 @@ def test_gauss_seidel_converges_with_the_step(seed, fmu_dir):
 
 
 def test_jacobi_short_run_agrees_at_small_step(fmu_dir):
-    """Jacobi with held inputs is only usable at small steps on this stiff split: 0.1 s at 0.1 ms.
-    The cylinder takes a held q as the configuration at mid-step, which a first-order hold delivers."""
-    sc = load_scenario(SEED, stop_time=0.1, step=1e-4, algorithm="jacobi", extrapolation=1)
+    """Jacobi with held inputs is only usable at small steps on this stiff split: 0.1 s at 0.1 ms."""
+    sc = load_scenario(SEED, stop_time=0.1, step=1e-4, algorithm="jacobi", extrapolation=0)
     res = co_simulate(sc, fmu_dir=fmu_dir)
-    assert max_error(res, solve_reference(sc), JOINTS) < 1e-6  # measured 6.8e-8
+    assert max_error(res, solve_reference(sc), JOINTS) < 1e-5
 
 
 def test_results_csv_round_trip(cosim, tmp_path):

@@ -99,12 +99,8 @@ def test_cylinder_with_held_joint_fills_working_chamber_to_supply(fmu_dir, u, wo
 
 
 def test_cylinder_outputs_follow_the_core(fmu_dir):
-    """Outputs at any input q: geometry from the core, pressures by locked compression from the
-    initial configuration (q = 0 here), Q = N s'."""
     a, L, b = (0.55, 0.0, 0.0), (0.8, 0.0, 0.0), (0.25, 0.0, 0.0)
     par = {"a[1]": a[0], "L[1]": L[0], "b[1]": b[0], "p1_0": 2e5, "p2_0": 3e5}
-    s0, _ = kin.cylinder_kinematics(0.0, a, L, b, 0.395)
-    v10, v20 = 8.06e-5 + 3.14e-4 * s0, 7.28e-5 - 2.34e-4 * s0
     with Single(build_fmu("HydraulicCylinder", None, fmu_dir), parameters=par) as cyl:
         for q in (-0.3, -0.524, -1.0):
             cyl.set({"q": q, "qd": 0.2, "u": 0.0})
@@ -112,38 +108,28 @@ def test_cylinder_outputs_follow_the_core(fmu_dir):
             assert cyl.get("s") == pytest.approx(s, rel=1e-14)
             assert cyl.get("s_prime") == pytest.approx(sp, rel=1e-14)
             assert cyl.get("sd") == pytest.approx(0.2 * sp, rel=1e-14)
-            p1 = 2e5 - 1.3e9 * math.log((8.06e-5 + 3.14e-4 * s) / v10)
-            p2 = 3e5 - 1.3e9 * math.log((7.28e-5 - 2.34e-4 * s) / v20)
-            assert cyl.get("p1") == pytest.approx(p1, rel=1e-12) and cyl.get("p2") == pytest.approx(p2, rel=1e-12)
-            assert cyl.get("Q") == pytest.approx((p1 * 3.14e-4 - p2 * 2.34e-4) * sp, rel=1e-12)
+            assert cyl.get("Q") == pytest.approx((2e5 * 3.14e-4 - 3e5 * 2.34e-4) * sp, rel=1e-13)
 
 
-def test_cylinder_locked_chambers_follow_the_compression_law(fmu_dir):
-    """With the valve closed the pressures depend only on the configuration: p = p0 - E ln(V/V0),
-    whatever the path and the steps taken (the fluid mass is conserved exactly)."""
-    q0 = 1.396
+def test_cylinder_locked_chambers_follow_volume_change(fmu_dir):
+    """With the valve closed each chamber obeys dp = -E F ds / V exactly over a held step."""
     with Single(build_fmu("HydraulicCylinder", None, fmu_dir), parameters={"p1_0": 5e5, "p2_0": 5e5},
-                inputs={"q": q0, "qd": 0.0, "u": 0.0}) as cyl:
-        v10, v20 = cyl.get("vol1", "vol2")
-        for q in (1.40, 1.45, 1.38, 1.50, 1.42):
-            cyl.set({"q": q})
-            cyl.step(1e-3)
-        vol1, vol2 = cyl.get("vol1", "vol2")
-        assert cyl.get("p1") == pytest.approx(5e5 - 1.3e9 * math.log(vol1 / v10), rel=1e-12)
-        assert cyl.get("p2") == pytest.approx(5e5 - 1.3e9 * math.log(vol2 / v20), rel=1e-12)
+                inputs={"q": 1.396, "qd": 0.1, "u": 0.0}) as cyl:
+        sd, vol1, vol2 = cyl.get("sd", "vol1", "vol2")
+        cyl.step(1e-4)
+        assert cyl.get("p1") == pytest.approx(5e5 - 1.3e9 * 3.14e-4 * sd * 1e-4 / vol1, rel=1e-12)
+        assert cyl.get("p2") == pytest.approx(5e5 + 1.3e9 * 2.34e-4 * sd * 1e-4 / vol2, rel=1e-12)
 
 
-def test_cylinder_interface_stiffness_is_the_derivative_of_Q(fmu_dir):
-    """dQ_dq with the valve closed is the derivative of the output Q(q) at fixed fluid mass."""
+def test_cylinder_interface_stiffness_predicts_Q_across_a_step(fmu_dir):
+    """dQ_dq with the valve closed: the change of Q over a small step, the joint moving by qd h, over qd h."""
+    q0, qd, h = 1.396, 0.02, 1e-5
     with Single(build_fmu("HydraulicCylinder", None, fmu_dir), parameters={"p1_0": 6e5, "p2_0": 4e5},
-                inputs={"q": 1.396, "qd": 0.0, "u": 0.0}) as cyl:
-        k = cyl.get("dQ_dq")
-        dq = 1e-6
-        cyl.set({"q": 1.396 + dq})
-        q_plus = cyl.get("Q")
-        cyl.set({"q": 1.396 - dq})
-        q_minus = cyl.get("Q")
-        assert k == pytest.approx((q_plus - q_minus) / (2 * dq), rel=1e-6)
+                inputs={"q": q0, "qd": qd, "u": 0.0}) as cyl:
+        k, q_start = cyl.get("dQ_dq", "Q")
+        cyl.step(h)
+        cyl.set({"q": q0 + qd * h})
+        assert (cyl.get("Q") - q_start) / (qd * h) == pytest.approx(k, rel=1e-4)
         assert k < 0 and cyl.get("dQ_dqd") == 0.0  # a restoring spring; a closed valve does not damp
 
 
@@ -205,3 +191,12 @@ def test_valve_program_triangular_and_table(fmu_dir):
         for _ in range(5):
             prog.step(0.1)
         assert prog.get("u[1]") == pytest.approx(0.5e-6)
+
+
+def test_readme_tables_are_the_declared_interfaces():
+    """The README's FMU tables are printed from hydrocosim.interfaces: they must not drift."""
+    from conftest import ROOT
+    from hydrocosim import interfaces as i
+    readme = (ROOT / "README.md").read_text()
+    for variables in (i.cylinder_variables(), i.mechanism_variables(3), i.valve_program_variables(3, i.TABLE_SIZE)):
+        assert i.markdown_table(variables) in readme

@@ -85,9 +85,9 @@ def cylinder_variables():
             Var("qd", "input", "rad/s", "joint rate dq_k/dt"),
             Var("u", "input", "m2", "signed valve opening: > 0 supply to piston chamber, < 0 to rod chamber"),
             Var("Q", "output", "N.m", "generalized driving force Q_k = N_k s'_k", depends=("q",)),
-            Var("N", "output", "N", "rod force N_k = p1 F1 - p2 F2", depends=("q",)),
-            Var("p1", "output", "Pa", "piston chamber pressure", depends=("q",)),
-            Var("p2", "output", "Pa", "rod chamber pressure", depends=("q",)),
+            Var("N", "output", "N", "rod force N_k = p1 F1 - p2 F2"),
+            Var("p1", "output", "Pa", "piston chamber pressure"),
+            Var("p2", "output", "Pa", "rod chamber pressure"),
             Var("dQ_dq", "output", "N.m/rad", "interface stiffness dQ/dq: the locked fluid, -E (F1^2/V1 + "
                 "F2^2/V2) s'^2 + N s'', less what the valve relaxes within a step", depends=("q", "u")),
             Var("dQ_dqd", "output", "N.m.s/rad", "interface damping dQ/dqd: the valve's throttling, "
@@ -204,7 +204,8 @@ def markdown_table(variables):
         else:
             name = f"{base}[1..{max(i[0] for i in indices)},1..{max(i[1] for i in indices)}]"
         text = re.sub(r",? (component )?[xyzrp]$", "", first.description)
-        text = re.sub(r"\b(joint|link|channel|point) 1\b", r"\1 k", text) if len(members) > 1 else text
+        if len(members) > 1:
+            text = re.sub(r"\b(joint|link|channel|point) 1\b", r"\1 k", text).replace("[1]", "[k]")
         text = text.replace("frame 1", "frame k").replace("C_1", "C_k").replace("L_0", "L_{k-1}").replace(
             "frame 0", "frame k-1") if len(members) > 1 else text
         starts = [f"{v.start:g}" for v in members]
@@ -216,3 +217,25 @@ def markdown_table(variables):
             default = "(" + ", ".join(starts[:9]) + (", ..." if len(starts) > 9 else "") + ")"
         rows.append(f"| `{name}` | {causality} | {first.unit} | {default} | {text} |")
     return "\n".join(rows)
+
+
+def update_readme(path):
+    """Rewrite the FMU tables of the README at path from the declarations above."""
+    heads = {"### HydraulicCylinder": cylinder_variables(),
+             "### Mechanism (n links; the table shows n = 3)": mechanism_variables(3),
+             "### ValveProgram (n channels; the table shows n = 3)": valve_program_variables(3, TABLE_SIZE)}
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    for head, variables in heads.items():
+        start = text.index("| variable |", text.index(head))
+        end = start
+        while end < len(text) and text[end] == "|":
+            end = text.index("\n", end) + 1
+        text = text[:start] + markdown_table(variables) + "\n" + text[end:]
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(text)
+
+
+if __name__ == "__main__":  # python -m hydrocosim.interfaces README.md
+    import sys
+    update_readme(sys.argv[1])

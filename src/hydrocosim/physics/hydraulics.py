@@ -44,21 +44,6 @@ def pressure_rates(p1, p2, s, sd, u, par):
     return par.E / vol1 * (q1 - par.F1 * sd), par.E / vol2 * (q2 + par.F2 * sd)
 
 
-def locked_compression(p, vol_from, vol_to, e):
-    """Pressure of a locked chamber after its volume goes from vol_from to vol_to: p - E ln(V/V0).
-
-    The exact solution of eqs. 4-5 with no valve flow (dp = -E dV / V); log1p keeps small changes exact.
-    """
-    return p - e * math.log1p((vol_to - vol_from) / vol_from)
-
-
-def log_mean(a, b):
-    """(b - a) / ln(b / a): the volume at which E/V makes one held-rate step of a locked chamber exact."""
-    if abs(b - a) <= 1e-12 * a:
-        return 0.5 * (a + b)
-    return (b - a) / math.log(b / a)
-
-
 def locked_stiffness(n, s_prime, s_second, p_rates):
     """dQ/dq at fixed fluid mass: (dN/ds) s'^2 + N s'' with dN/ds = -sum E F_i^2 / V_i (p_rates = E F^2/V)."""
     return -sum(p_rates) * s_prime * s_prime + n * s_second
