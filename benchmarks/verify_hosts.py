@@ -40,8 +40,9 @@ def libcosim_run(execution, names, steps):
         i = execution.slave_index_from_instance_name(inst)
         idx[n] = (i, {v.name.decode(): v.reference for v in execution.slave_variables(i)}[var])
     rows = []
-    for _ in range(steps):
-        execution.step()
+    for i in range(steps):
+        if not execution.step():
+            raise RuntimeError(f"libcosim could not complete step {i + 1}")
         rows.append([obs.last_real_values(i, [vr])[0] for i, vr in idx.values()])
     return {n: np.array(c) for n, c in zip(names, zip(*rows))}
 

@@ -61,7 +61,7 @@ def test_failing_run_keeps_partial_results_marked_incomplete(tmp_path, fmu_dir):
     proc = subprocess.run([sys.executable, "-m", "hydrocosim.cli", "run", str(path), "--out", str(out),
                            "--no-progress", "--no-plots", "--fmu-dir", str(fmu_dir)], capture_output=True, text=True)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
-    assert "G1: t = 1.8" in proc.stderr and "chamber 2 would empty" in proc.stderr
+    assert "G1: t = 1.8" in proc.stderr and "chamber volume is not positive" in proc.stderr
     assert not (out / "results.csv").exists()
     partial = read_csv(out / "results.partial.csv")
     assert not partial.complete and 1.0 < partial.time[-1] < 4.0

@@ -59,12 +59,15 @@ def test_iterative_coupling_converges_and_is_accurate(fmu_dir, reference_1s, cou
     assert error(res, reference_1s) < 2e-5  # measured 4.6e-6 (old cylinder form); Jacobi ZOH at 1 ms diverges
 
 
-def test_iterative_coupling_beats_one_pass(fmu_dir, reference_1s):
-    """The same step and hold rule without iterating (Jacobi) is less accurate than iterating."""
+def test_iterative_coupling_is_stable_where_one_pass_is_not(fmu_dir, reference_1s):
+    """At 2 ms one Jacobi pass with the same hold rule drives a chamber through zero; iterating does not."""
+    from hydrocosim.errors import SimulationError
     kw = dict(stop_time=1.0, step=2e-3, extrapolation=1)
     it = co_simulate(load_scenario(SEED, algorithm="iterative", **kw), fmu_dir=fmu_dir)
-    jac = co_simulate(load_scenario(SEED, algorithm="jacobi", **kw), fmu_dir=fmu_dir)
-    assert error(it, reference_1s) < 0.2 * error(jac, reference_1s)
+    assert it.stats["unconverged_steps"] == 0
+    assert error(it, reference_1s) < 1e-4  # measured 1.5e-5
+    with pytest.raises(SimulationError, match="chamber volume"):
+        co_simulate(load_scenario(SEED, algorithm="jacobi", **kw), fmu_dir=fmu_dir)
 
 
 def test_adaptive_step_varies_rejects_and_follows_its_tolerance(fmu_dir):

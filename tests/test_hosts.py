@@ -52,8 +52,8 @@ def run_libcosim(execution, names, steps):
         index = execution.slave_index_from_instance_name(name)
         slaves[name] = (index, {v.name.decode(): v.reference for v in execution.slave_variables(index)})
     rows = []
-    for _ in range(steps):
-        execution.step()
+    for i in range(steps):
+        assert execution.step(), f"libcosim could not complete step {i + 1}"
         rows.append([observer.last_real_values(slaves[n.split(".")[0]][0],
                                                [slaves[n.split(".")[0]][1][n.split(".", 1)[1]]])[0] for n in names])
     return {n: np.array(col) for n, col in zip(names, zip(*rows))}
