@@ -161,8 +161,9 @@ def run_master(env, sc, progress=None):
             "results": res, "status": status}
 
 
-def run_libcosim(env, osp_file, names, steps, step):
-    """libcosim fixed-step on an OSP export: load, then `steps` steps reading `names` after each."""
+def run_libcosim(env, osp_file, names, steps, step, observe=True):
+    """libcosim fixed-step on an OSP export: load, then `steps` steps; with observe, a last-value observer
+    (it samples every variable of every slave after each step) and `names` read after each step."""
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimObserver import CosimObserver
     saved = list(sys.path)
@@ -170,6 +171,17 @@ def run_libcosim(env, osp_file, names, steps, step):
     execution = CosimExecution.from_osp_config_file(str(osp_file))
     load = time.perf_counter() - t0
     sys.path[:] = saved
+    if not observe:
+        t0 = time.perf_counter()
+        done = 0
+        for k in range(steps):
+            if not execution.step():
+                break
+            done += 1
+        wall = time.perf_counter() - t0
+        status = "ok" if done == steps else f"failed in step {done + 1} (t = {done * step:.6g} s)"
+        del execution
+        return {"wall": wall, "load": load, "steps": done, "rows": None, "status": status}
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer)
     slaves = {}
@@ -246,16 +258,23 @@ def section_a(env, horizons, full, repeat):
             tag = f"{system}_{stop:g}_{step:g}"
             names = joints(env.load(system))
             sc = {"after": env.load(system, stop_time=stop, step=step, **JACOBI_AFTER),
+                  "after_q": env.load(system, stop_time=stop, step=step, **JACOBI_AFTER),
                   "through": env.load(system, stop_time=stop, step=step, **JACOBI_THROUGH),
+                  "through_q": env.load(system, stop_time=stop, step=step, **JACOBI_THROUGH),
                   "gs0": env.load(system, stop_time=stop, step=step, **GS0),
                   "gs2": env.load(system, stop_time=stop, step=step, **GS2)}
+            for key in ("after_q", "through_q"):  # record the joint angles only, as the container does
+                sc[key].record = [tuple(n.split(".", 1)) for n in names]
             osp = export_osp(sc["after"], env.tmp / f"osp_{tag}", fmu_dir=env.fmu_dir)
-            container = export_container(sc["through"], env.tmp / f"container_{tag}.fmu", fmu_dir=env.fmu_dir)
+            container = export_container(sc["through_q"], env.tmp / f"container_{tag}.fmu", fmu_dir=env.fmu_dir)
             n_steps = int(round(stop / step))
             runners = {
                 "after": lambda: run_master(env, sc["after"]),
+                "after_q": lambda: run_master(env, sc["after_q"]),
                 "libcosim": lambda: run_libcosim(env, osp, names, n_steps, step),
+                "libcosim_bare": lambda: run_libcosim(env, osp, names, n_steps, step, observe=False),
                 "through": lambda: run_master(env, sc["through"]),
+                "through_q": lambda: run_master(env, sc["through_q"]),
                 "container": lambda: run_container(env, container, names, stop, step),
                 "gs0": lambda: run_master(env, sc["gs0"]),
                 "gs2": lambda: run_master(env, sc["gs2"]),
@@ -280,43 +299,54 @@ def section_a(env, horizons, full, repeat):
     return out
 
 
+def per_step(r):
+    return r["wall"] / r["steps"] if r["steps"] else math.nan
+
+
 def table_a(rows_a, repeat):
-    lines = ["| system | horizon, step | run | propagation | steps done | wall time, s | us/step | load, s "
-             "| ratio master/host | max abs dq vs master, rad | status |",
-             "|---|---|---|---|---:|---:|---:|---:|---:|---:|---|"]
-    labels = {"after": ("hydrocosim master, Jacobi ZOH", "after-step"),
-              "libcosim": ("libcosim (libcosimpy), OSP export, fixedStep", "after-step"),
-              "through": ("hydrocosim master, Jacobi ZOH", "feedthrough"),
-              "container": ("fmpy container FMU, simulate_fmu", "feedthrough"),
-              "gs0": ("hydrocosim master, Gauss-Seidel ZOH", "feedthrough"),
-              "gs2": ("hydrocosim master, Gauss-Seidel extrapolation 2", "feedthrough")}
+    lines = ["| system | horizon, step | run | propagation | recorded each step | steps done | wall time, s | us/step "
+             "| load, s | ratio master/host (per step) | max abs dq vs master, rad | status |",
+             "|---|---|---|---|---|---:|---:|---:|---:|---|---:|---|"]
+    labels = {"after": ("hydrocosim master, Jacobi ZOH", "after-step", "every output"),
+              "after_q": ("hydrocosim master, Jacobi ZOH", "after-step", "joint angles"),
+              "libcosim": ("libcosim (libcosimpy), OSP export, fixedStep", "after-step",
+                           "every variable (last-value observer); joint angles read"),
+              "libcosim_bare": ("libcosim (libcosimpy), OSP export, fixedStep", "after-step", "nothing (no observer)"),
+              "through": ("hydrocosim master, Jacobi ZOH", "feedthrough", "every output"),
+              "through_q": ("hydrocosim master, Jacobi ZOH", "feedthrough", "joint angles"),
+              "container": ("fmpy container FMU, simulate_fmu", "feedthrough", "joint angles"),
+              "gs0": ("hydrocosim master, Gauss-Seidel ZOH", "feedthrough", "every output"),
+              "gs2": ("hydrocosim master, Gauss-Seidel extrapolation 2", "feedthrough", "every output")}
+    # (host, master run) pairs: the master doing the same, or as near as it gets
+    pairs = {"libcosim": [("after", "every output / observer")],
+             "libcosim_bare": [("after_q", "joint angles / nothing")],
+             "container": [("through_q", "joint angles / joint angles"), ("through", "every output / joint angles")]}
     ratios = []
     for row in rows_a:
         b = row["best"]
-        for key, (label, prop) in labels.items():
+        for key, (label, prop, rec) in labels.items():
             r = b[key]
-            per = 1e6 * r["wall"] / r["steps"] if r["steps"] else math.nan
             load = r.get("load", r.get("total", math.nan) - r["wall"])
-            ratio = ""
-            if key == "libcosim":
-                ratio = f"{b['after']['wall'] / r['wall']:.2f} (Jacobi after-step / libcosim)"
-            elif key == "container":
-                ratio = f"{b['through']['wall'] / r['wall']:.2f} (Jacobi feedthrough / container)"
+            if key in pairs:
+                ratio = "; ".join(f"{per_step(b[m]) / per_step(r):.2f} ({what})" for m, what in pairs[key])
             elif key in ("gs0", "gs2"):
-                ratio = f"{r['wall'] / b['libcosim']['wall']:.2f} / libcosim"
+                ratio = f"{per_step(r) / per_step(b['libcosim']):.2f} (vs libcosim with observer)"
+            else:
+                ratio = ""
             diff = f"{r['diff']:.1e}" if "diff" in r else ("(reference)" if key in ("after", "through") else "")
             status = r["status"] if len(r["status"]) < 90 else r["status"][:87] + "..."
             lines.append(f"| {row['system']} | {row['stop']:g} s at {row['step']:g} s{' (once)' if row['once'] else ''} "
-                         f"| {label} | {prop} | {r['steps']} | {r['wall']:.3f} | {per:.0f} | {load:.2f} | {ratio} "
-                         f"| {diff} | {status} |")
-        if all(b[k]["status"] == "ok" for k in ("after", "libcosim", "through", "container")):
-            ratios.append((row["system"], row["stop"], row["step"], b["after"]["wall"] / b["libcosim"]["wall"],
-                           b["through"]["wall"] / b["container"]["wall"]))
+                         f"| {label} | {prop} | {rec} | {r['steps']} | {r['wall']:.3f} | {1e6 * per_step(r):.0f} "
+                         f"| {load:.2f} | {ratio} | {diff} | {status} |")
+        if not row["once"]:
+            ratios.append(row)
     lines.append("")
-    lines.append(f"Wall time: initialization and the steps, recording each step (the master records every output, "
-                 f"libcosim's last-value observer samples every variable and the joint angles are read after each "
-                 f"step, the container records the joint angles); the FMUs' loading and instantiation are in the "
-                 f"'load' column. Best of {repeat} interleaved repeats (rows marked 'once': one run).")
+    lines.append(f"Wall time: initialization and the steps with what each records (the master: every output by default, "
+                 f"or the joint angles only; libcosim's last-value observer samples every variable of every slave after "
+                 f"each step and the joint angles are read from it; the container records the joint angles); loading "
+                 f"and instantiating the FMUs is the 'load' column. Ratios per step (rows that failed stopped early). "
+                 f"Best of {repeat} interleaved repeats (rows marked 'once': one run). The last column checks that the "
+                 f"hosts computed the same trajectory as the master with the same propagation.")
     return lines, ratios
 
 
@@ -338,6 +368,8 @@ def seed_methods(quick=False):
                   dict(step=1e-3, adaptive=True, error_tolerance=tol, **GS2)))
     m.append(("paper's step 0.05 s", "iterative IQN-ILS ex1, h = 50 ms",
               dict(step=0.05, algorithm="iterative", extrapolation=1, coupling="iqn-ils")))
+    m.append(("paper's step 0.05 s", "iterative IQN-ILS ZOH, h = 50 ms (not asked: for comparison)",
+              dict(step=0.05, algorithm="iterative", extrapolation=0, coupling="iqn-ils")))
     m.append(("paper's step 0.05 s", "adaptive GS ex2, h0 = max = 50 ms, tol = 1e-3",
               dict(step=0.05, max_step=0.05, adaptive=True, error_tolerance=1e-3, **GS2)))
     return m
@@ -433,7 +465,7 @@ def plot_b(runs, path, stop):
         ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker=marker, ms=9 if marker == "*" else 6,
                   ls="-" if family != "paper's step 0.05 s" else "none", label=family)
         for w, e, label in pts:
-            short = ("iterative, 50 ms" if label.startswith("iterative") else "adaptive, 50 ms") if marker == "*" else \
+            short = label.split(",")[0] + ", 50 ms" if marker == "*" else \
                 label.replace("h = ", "").replace("tol = ", "tol ")
             ax.annotate(short, (w, e), textcoords="offset points",
                         xytext=(4, 4), fontsize=7)
@@ -657,19 +689,23 @@ def targets(rows_a, ratios, runs_b, info_b, rows_c):
     seed_full = next((r for r in rows_a if r["system"] == "seed" and r["once"]), None)
     seed_rows = [r for r in rows_a if r["system"] == "seed" and not r["once"]]
     if seed_rows:
-        per = lambda r, k: r["best"][k]["wall"] / r["best"][k]["steps"]  # noqa: E731
-        parts = [f"{r['stop']:g} s at {r['step']:g} s: master Jacobi/libcosim {r['best']['after']['wall'] / r['best']['libcosim']['wall']:.2f}, "
-                 f"master GS ex2/libcosim {per(r, 'gs2') / per(r, 'libcosim'):.2f}" for r in seed_rows]
-        faster = all(r["best"]["after"]["wall"] < r["best"]["libcosim"]["wall"] for r in seed_rows)
+        q = lambda r, m, h: per_step(r["best"][m]) / per_step(r["best"][h])  # noqa: E731
+        parts = [f"{r['stop']:g} s at {r['step']:g} s: {q(r, 'after', 'libcosim'):.2f} (every output / observer), "
+                 f"{q(r, 'after_q', 'libcosim_bare'):.2f} (joint angles / nothing)" for r in seed_rows]
+        faster = all(q(r, "after", "libcosim") < 1 and q(r, "after_q", "libcosim_bare") < 1 for r in seed_rows)
+        gs = ", ".join(f"{q(r, 'gs2', 'libcosim'):.2f}" for r in seed_rows)
         full = ""
         if seed_full:
             fb = seed_full["best"]
-            full = (f" The literal target run (Jacobi, 4 s at 1 ms) does not complete in any host: master "
-                    f"{fb['after']['status'][:60]}; libcosim {fb['libcosim']['status']} ({fb['libcosim']['steps']} steps); "
-                    f"container {fb['container']['status']}. Per step, the master's own 4 s run at 1 ms "
-                    f"(Gauss-Seidel ex2, stable) is compared with libcosim's per-step time at the stable horizons above.")
-        lines.append(f"- Seed, faster than libcosim's fixed-step run of the same FMUs: {'; '.join(parts)}: "
-                     f"**{'met' if faster else 'not met'}** at the stable horizons.{full}")
+            full = (f" The literal run, Jacobi over 4 s at 1 ms, completes in no host (zero-order-hold Jacobi is "
+                    f"unstable there): the master stops after {fb['after']['steps']} steps, libcosim after "
+                    f"{fb['libcosim']['steps']} (same trajectory), the container after {fb['container']['steps']}; up to "
+                    f"there master/libcosim per step = {q(seed_full, 'after', 'libcosim'):.2f}. The stable 4 s run at "
+                    f"1 ms is the master's Gauss-Seidel; at equal step (1e-4 s) Gauss-Seidel extrapolation 2 costs "
+                    f"{gs} x libcosim's Jacobi per step (it makes 5 more get_real calls per step, see (c)).")
+        lines.append(f"- Seed, faster than libcosim's fixed-step run of the same FMUs; master/libcosim per step, "
+                     f"Jacobi ZOH after-step: {'; '.join(parts)}: **{'met' if faster else 'not met'}** at equal "
+                     f"algorithm and step on the stable horizons.{full}")
     gs2 = [r for r in runs_b if r["status"] == "ok" and r["family"] != "Gauss-Seidel ZOH"]
     best = max(((equal_wall_ratio(runs_b, r), r) for r in gs2), key=lambda x: x[0][0] if not math.isnan(x[0][0]) else -1,
                default=None)
