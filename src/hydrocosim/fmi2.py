@@ -65,10 +65,6 @@ class Slave:
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
         self.messages.append((STATUS[status] if 0 <= status < len(STATUS) else str(status), text))
 
-    def errors(self):
-        """The messages with a status above OK, oldest first."""
-        return [m for s, m in self.messages if s != "OK"]
-
     def vr(self, names):
         return [self.archive.vrs[n] for n in names]
 
@@ -87,13 +83,6 @@ class Slave:
 
     def set_integer(self, vrs, values):
         self._timed(self._fmu.setInteger, vrs, values)
-
-    def initialize(self, start_time, stop_time, before_exit=None):
-        self._fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
-        self._fmu.enterInitializationMode()
-        if before_exit:
-            before_exit()
-        self._fmu.exitInitializationMode()
 
     def enter_initialization(self, start_time, stop_time):
         self._fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
