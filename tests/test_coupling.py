@@ -84,3 +84,15 @@ def test_adaptive_step_varies_rejects_and_follows_its_tolerance(fmu_dir):
         errors.append(max(float(np.max(np.abs(res[n] - ref[n]))) for n in JOINTS))
     assert errors[0] < 5e-5                          # measured 6.1e-6 at 1e-3
     assert errors[1] < errors[0] / 3                 # a tighter tolerance buys accuracy
+
+
+def test_paper_step_is_stable_with_strong_coupling(fmu_dir):
+    """The paper's own 0.05 s communication step over the whole 4 s: iterative IQN-ILS with the input held
+    at its end-of-step value (implicit at the interface); iterates an FMU refuses are backed off."""
+    sc = load_scenario(SEED, step=0.05, algorithm="iterative", extrapolation=0)
+    res = co_simulate(sc, fmu_dir=fmu_dir)
+    assert res.time[-1] == 4.0 and len(res.time) == 81
+    ref = solve_reference(sc, rtol=1e-8, times=res.time)
+    motion = max(float(np.max(np.abs(ref[n] - ref[n][0]))) for n in JOINTS)
+    err = max(float(np.max(np.abs(res[n] - ref[n]))) for n in JOINTS)
+    assert err < 0.01 * motion  # measured 2.3e-3 rad of a 0.85 rad motion (0.27 %)

@@ -14,6 +14,8 @@ from functools import lru_cache
 import numpy as np
 
 from .build import DEFAULT_FMU_DIR, build_fmu
+from fmpy.fmi1 import FMICallException
+
 from .coupling import SOLVERS, PIController
 from .errors import InputError, SimulationError
 from .fmi2 import FmuArchive, Slave
@@ -305,12 +307,23 @@ class Master:
         x = hist.combine(hist.weights(t, h, fresh=False))
         self.solver.reset()
         values = np.zeros(len(x))
+        x_ok = None  # the last iterate every FMU accepted
         for it in range(1, st.max_iterations + 1):
             if it > 1:
                 self.restore(saved)
-            for name in self.scenario.instances:
-                self.set_inputs(name, x)
-                self.slaves[name].do_step(t, h)
+            try:
+                for name in self.scenario.instances:
+                    self.set_inputs(name, x)
+                    self.slaves[name].do_step(t, h)
+            except FMICallException:
+                if x_ok is not None:  # an iterate the FMUs refused: back off towards the last good one
+                    x = x_ok + 0.5 * (x - x_ok)
+                elif not np.array_equal(x, hist.latest):  # the extrapolated predictor was refused: hold instead
+                    x = hist.latest.copy()
+                else:  # even holding the last values was refused: a real failure of the step
+                    raise
+                continue
+            x_ok = x.copy()
             self.propagate(values)
             hx = w_fresh[0] * values + hist.combine(w_fresh[1:])
             if np.max(np.abs(hx - x) / hist.scale(hx)) <= st.coupling_tolerance:
@@ -318,6 +331,12 @@ class Master:
             x = self.solver.update(x, hx)
         else:
             self.unconverged += 1
+            if x_ok is not None and not np.array_equal(x, x_ok):  # end on a step the FMUs completed
+                self.restore(saved)
+                for name in self.scenario.instances:
+                    self.set_inputs(name, x_ok)
+                    self.slaves[name].do_step(t, h)
+                x = x_ok
         held[:] = x
         return it
 
@@ -361,10 +380,18 @@ class Master:
                 h_n = t_next - t
                 saved = self.save() if (controller or self.solver) else None
                 try:
-                    if self.solver:
-                        iterations += self.iterative_step(t, h_n, hist, held, saved)
-                    else:
-                        self.explicit_step(t, h_n, hist, held)
+                    try:
+                        if self.solver:
+                            iterations += self.iterative_step(t, h_n, hist, held, saved)
+                        else:
+                            self.explicit_step(t, h_n, hist, held)
+                    except FMICallException:
+                        if not controller or h_n <= st.min_step * (1 + 1e-9):
+                            raise
+                        self.restore(saved)  # a refused step is a rejected step: retry smaller
+                        rejected += 1
+                        h = controller.reject(h_n, 1e3)
+                        continue
                     values = np.zeros(n_conn)
                     row = np.empty(len(sc.record))
                     if st.propagation == "feedthrough":
