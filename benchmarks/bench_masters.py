@@ -329,7 +329,7 @@ def table_a(rows_a, repeat):
             load = r.get("load", r.get("total", math.nan) - r["wall"])
             if key in pairs:
                 ratio = "; ".join(f"{per_step(b[m]) / per_step(r):.2f} ({what})" for m, what in pairs[key])
-            elif key in ("gs0", "gs2"):
+            elif key in ("gs0", "gs2") and b["libcosim"]["status"] == "ok":
                 ratio = f"{per_step(r) / per_step(b['libcosim']):.2f} (vs libcosim with observer)"
             else:
                 ratio = ""
@@ -424,9 +424,10 @@ def equal_wall_ratio(runs, run):
 
 
 def table_b(runs, info):
-    lines = ["| method | setting | steps | iterations | rejected steps | wall time, s | max abs q error, rad "
+    lines = ["| method | setting | steps | iterations | rejected steps | wall time, s "
+             "| master's own time (wall - inside FMU calls), us/step | max abs q error, rad "
              "| error / motion | GS ZOH error at equal wall time / error | status |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in runs:
         s = r["stats"]
         ratio, extra = equal_wall_ratio(runs, r) if r["family"] != "Gauss-Seidel ZOH" else (math.nan, False)
@@ -438,7 +439,9 @@ def table_b(runs, info):
         if unconv:
             status += f"; {unconv} steps not converged"
         lines.append(f"| {r['family']} | {r['label']} | {s.get('steps', 0)} | {s.get('iterations', 0)} "
-                     f"| {s.get('rejected_steps', 0)} | {r['wall']:.2f} | {err} | {rel} | {ratio_text} | {status} |")
+                     f"| {s.get('rejected_steps', 0)} | {r['wall']:.2f} "
+                     f"| {1e6 * s.get('master_time', math.nan) / max(s.get('steps', 0), 1):.0f} "
+                     f"| {err} | {rel} | {ratio_text} | {status} |")
     lines.append("")
     lines.append(f"Error: the largest |q_k - q_k,ref| over the run's communication points and the three joints, "
                  f"against one monolithic reference (scipy Radau, rtol {info['rtol']:g}) solved at the union of all "
@@ -468,7 +471,7 @@ def plot_b(runs, path, stop):
             short = label.split(",")[0] + ", 50 ms" if marker == "*" else \
                 label.replace("h = ", "").replace("tol = ", "tol ")
             ax.annotate(short, (w, e), textcoords="offset points",
-                        xytext=(4, 4), fontsize=7)
+                        xytext=(4, -11) if marker == "*" else (4, 4), fontsize=7)
     failed = [r for r in runs if r["status"] != "ok"]
     if failed:
         ax.text(0.02, 0.02, "unstable / failed: " + "; ".join(f"{r['family']} {r['label']}" for r in failed),
