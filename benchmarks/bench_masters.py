@@ -41,6 +41,7 @@ from hydrocosim.simulation import co_simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = ROOT / "scenarios" / "seed_three_link.toml"
+IMPEDANCE = ROOT / "scenarios" / "seed_three_link_impedance.toml"  # the seed with interface models
 NOOP_SCRIPT = Path(__file__).resolve().parent / "noop_fmu.py"
 MODELS = [("HydraulicCylinder", None), ("Mechanism", 3), ("ValveProgram", 3), ("Mechanism", 10), ("ValveProgram", 10)]
 JACOBI_AFTER = dict(algorithm="jacobi", extrapolation=0, propagation="after-step")
@@ -127,7 +128,7 @@ class Env:
         self.chain = self.tmp / "chain10.toml"
         self.chain.write_text(chain_toml(10))
         check_chain(self.chain)
-        self.systems = {"seed": SEED, "chain10": self.chain}
+        self.systems = {"seed": SEED, "chain10": self.chain, "impedance": IMPEDANCE}
 
     def load(self, system, **overrides):
         """load_scenario with every built-in instance pinned to the FMU built at the start."""
@@ -366,6 +367,9 @@ def seed_methods(quick=False):
     for tol in ((1e-3, 1e-4) if not quick else (1e-3,)):
         m.append(("adaptive Gauss-Seidel extrapolation 2", f"tol = {tol:g}",
                   dict(step=1e-3, adaptive=True, error_tolerance=tol, **GS2)))
+    for h in ((1e-2, 5e-3, 2e-3, 1e-3) if not quick else (1e-2,)):
+        m.append(("Jacobi ZOH with interface models", f"h = {h * 1e3:g} ms",
+                  dict(step=h, algorithm="jacobi", extrapolation=0), "impedance"))
     m.append(("paper's step 0.05 s", "iterative IQN-ILS ex1, h = 50 ms",
               dict(step=0.05, algorithm="iterative", extrapolation=1, coupling="iqn-ils")))
     m.append(("paper's step 0.05 s", "iterative IQN-ILS ZOH, h = 50 ms (not asked: for comparison)",
@@ -377,9 +381,9 @@ def seed_methods(quick=False):
 
 def section_b(env, stop, quick=False):
     runs = []
-    for family, label, kw in seed_methods(quick):
+    for family, label, kw, *system in seed_methods(quick):
         log(f"(b) seed {stop:g} s: {family}, {label}")
-        sc = env.load("seed", stop_time=stop, **kw)
+        sc = env.load(system[0] if system else "seed", stop_time=stop, **kw)
         r = run_master(env, sc)
         r.update(family=family, label=label, kw=kw)
         runs.append(r)
@@ -458,7 +462,8 @@ def plot_b(runs, path, stop):
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(8, 5.5))
     markers = {"Gauss-Seidel ZOH": "o", "Gauss-Seidel extrapolation 2": "s", "iterative IQN-ILS, extrapolation 1": "^",
-               "adaptive Gauss-Seidel extrapolation 2": "D", "paper's step 0.05 s": "*"}
+               "adaptive Gauss-Seidel extrapolation 2": "D", "Jacobi ZOH with interface models": "v",
+               "paper's step 0.05 s": "*"}
     for family, marker in markers.items():
         pts = [(r["wall"], r["error"], r["label"]) for r in runs
                if r["family"] == family and r["status"] == "ok" and r["error"] > 0]
@@ -709,6 +714,17 @@ def targets(rows_a, ratios, runs_b, info_b, rows_c):
         lines.append(f"- Seed, faster than libcosim's fixed-step run of the same FMUs; master/libcosim per step, "
                      f"Jacobi ZOH after-step: {'; '.join(parts)}: **{'met' if faster else 'not met'}** at equal "
                      f"algorithm and step on the stable horizons.{full}")
+    imp = next((r for r in rows_a if r["system"] == "impedance" and r["once"]), None)
+    if imp:
+        b = imp["best"]
+        q = lambda m, h: per_step(b[m]) / per_step(b[h])  # noqa: E731
+        done = all(b[k]["status"] == "ok" for k in ("after", "libcosim", "container"))
+        lines.append(f"- Seed with interface models, 4 s at 1 ms, Jacobi ZOH in every host (the whole run completes "
+                     f"in each: {'yes' if done else 'no'}): master/libcosim per step {q('after', 'libcosim'):.2f} "
+                     f"(every output / observer), {q('after_q', 'libcosim_bare'):.2f} (joint angles / nothing); "
+                     f"master/container {q('through_q', 'container'):.2f}; the default Gauss-Seidel ex2 on the plain "
+                     f"seed against libcosim here: {per_step(next(r for r in rows_a if r['system'] == 'seed' and r['once'])['best']['gs2']) / per_step(b['libcosim']):.2f}: "
+                     f"**{'met' if done and q('after', 'libcosim') < 1 else 'not met'}**.")
     gs2 = [r for r in runs_b if r["status"] == "ok" and r["family"] != "Gauss-Seidel ZOH"]
     best = max(((equal_wall_ratio(runs_b, r), r) for r in gs2), key=lambda x: x[0][0] if not math.isnan(x[0][0]) else -1,
                default=None)
@@ -744,10 +760,10 @@ def main():
     with tempfile.TemporaryDirectory(prefix="bench_masters_") as tmp:
         env = Env(tmp)
         if args.quick:
-            horizons = {"seed": [(0.02, 1e-4)], "chain10": [(0.01, 1e-4)]}
+            horizons = {"seed": [(0.02, 1e-4)], "chain10": [(0.01, 1e-4)], "impedance": []}
             full, stop_b, c_stop = (0.3, 1e-3), 0.5, 0.05
         else:
-            horizons = {"seed": [(0.1, 1e-4), (0.5, 1e-4)], "chain10": [(0.1, 1e-4), (0.5, 1e-4)]}
+            horizons = {"seed": [(0.1, 1e-4), (0.5, 1e-4)], "chain10": [(0.1, 1e-4), (0.5, 1e-4)], "impedance": []}
             full, stop_b, c_stop = (4.0, 1e-3), 4.0, 4.0
         # (b) first: the fmpy-hosted master only, before libcosim shares the process
         runs_b, info_b = section_b(env, stop_b, args.quick)
@@ -776,7 +792,8 @@ def main():
           f"Every run in one process on the same FMU files, built once at the start into a private directory.", "",
           "Systems: `seed` = scenarios/seed_three_link.toml (3 links, 3 cylinders, valve program: 5 FMU instances); "
           "`chain10` = a generated 10-link planar chain with one cylinder per joint (12 instances; see chain_toml() "
-          "in the script).", "",
+          "in the script); `impedance` = scenarios/seed_three_link_impedance.toml (the seed with interface models, "
+          "for plain Jacobi masters).", "",
           "## (a) Wall time at equal fixed step: fixed-step Jacobi, zero-order hold", ""]
     lines_a, ratios = table_a(rows_a, args.repeat)
     md += lines_a

@@ -1,7 +1,7 @@
 """Coupling that is stable in any master: the seed scenario at a 1 ms step under plain fixed-step Jacobi
 with zero-order hold, in this project's master, in libcosim (OSP export) and in fmpy's container FMU,
-with plain force/position coupling and with each cylinder's interface Jacobian (dQ_dq, dQ_dqd, dQ_dt)
-passed to the arm (scenarios/seed_three_link_impedance.toml). Prints max |dq error| against the
+with plain force/position coupling and with interface models across a step
+(scenarios/seed_three_link_impedance.toml). Prints max |dq error| against the
 monolithic reference, or where a run failed.
 
     python benchmarks/verify_impedance.py [--step 1e-3] [--stop 4]
@@ -45,7 +45,7 @@ def main():
         ref = solve_reference(load_scenario(PLAIN, **kw), rtol=1e-9)
         motion = max(float(np.max(np.abs(ref[j] - ref[j][0]))) for j in JOINTS)
         rows = []
-        for label, path in (("plain Q", PLAIN), ("with interface Jacobian", IMPEDANCE)):
+        for label, path in (("plain Q", PLAIN), ("with interface models", IMPEDANCE)):
             for host in ("hydrocosim master", "libcosim (OSP)", "fmpy container"):
                 prop = "after-step" if host.startswith("libcosim") else "feedthrough"
                 sc = load_scenario(path, propagation=prop, **kw)

@@ -19,6 +19,7 @@ def declare(slave, variables):
     slave.specs = variables
     slave.dirty = True
     slave.initialized = False
+    slave.written = {}  # inputs set since the last step
     for var in variables:
         kind = Integer if var.type == "Integer" else Real
         kwargs = dict(causality=_CAUSALITY[var.causality], description=var.description)
@@ -41,6 +42,7 @@ def _getter(slave, name):
 def _setter(slave, name):
     def set_value(value):
         slave.v[name] = value
+        slave.written[name] = True
         slave.dirty = True
     return set_value
 

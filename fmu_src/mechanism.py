@@ -76,6 +76,8 @@ class Mechanism(Fmi2Slave):
         qdd = dyn.forward_dynamics(self.chain, q, qd, self.torques(), self.gravity)
         for k in range(n):
             v[f"q[{k + 1}]"], v[f"qd[{k + 1}]"], v[f"qdd[{k + 1}]"] = q[k], qd[k], qdd[k]
+        for k, c in enumerate(dyn.joint_compliance(self.chain, q)):
+            v[f"Minv[{k + 1}]"], v[f"qdd_free[{k + 1}]"] = c, qdd[k] - c * v[f"Q[{k + 1}]"]
         for j, x in enumerate(dyn.tip_position(self.chain, q)):
             v[f"p_tip[{j + 1}]"] = x
         v["E_kin"] = dyn.kinetic_energy(self.chain, q, qd)

@@ -7,6 +7,7 @@ from hydrocosim.build import build_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = ROOT / "scenarios" / "seed_three_link.toml"
+IMPEDANCE = ROOT / "scenarios" / "seed_three_link_impedance.toml"
 
 
 @pytest.fixture(scope="session")
@@ -16,6 +17,14 @@ def fmu_dir(tmp_path_factory):
     for model, size in (("HydraulicCylinder", None), ("Mechanism", 3), ("ValveProgram", 3)):
         build_fmu(model, size, out)
     return out
+
+
+@pytest.fixture(scope="session")
+def seed_reference():
+    """The seed scenario solved monolithically (Radau, rtol 1e-9) on its 1 ms grid over 0-4 s."""
+    from hydrocosim.reference import solve_reference
+    from hydrocosim.scenario import load_scenario
+    return solve_reference(load_scenario(SEED), rtol=1e-9)
 
 
 @pytest.fixture

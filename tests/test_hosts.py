@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import ROOT, SEED
+from conftest import IMPEDANCE, ROOT, SEED
 from hydrocosim.cli import main
 from hydrocosim.export import ssp_parameter_set
 from hydrocosim.scenario import load_scenario
@@ -124,6 +124,33 @@ def test_container_export_runs_in_fmpy_simulate_fmu(tmp_path, fmu_dir, feedthrou
     assert len(got) == len(feedthrough.time)
     for name in STATES + ["G1.Q"]:
         assert relative(got[name], feedthrough[name]) < AGREE, name
+
+
+SEED_JOINTS = ["arm.q[1]", "arm.q[2]", "arm.q[3]"]
+INTERFACE_MODELS = 1e-3  # rad over 0-4 s at 1 ms; measured 4.6e-4 (libcosim), 3.9e-4 (container)
+
+
+def test_libcosim_runs_the_whole_seed_at_1ms_with_interface_models(tmp_path, fmu_dir, seed_reference, libcosim,
+                                                                   keep_sys_path):
+    """libcosim's fixed-step Jacobi diverges on the plain seed at 1 ms (step 225); with the interface
+    models it completes all 4000 steps within 1e-3 rad of the monolithic reference."""
+    out = tmp_path / "osp"
+    assert main(["export", "osp", str(IMPEDANCE), "--out", str(out), "--propagation", "after-step",
+                 "--fmu-dir", str(fmu_dir)]) == 0
+    got = run_libcosim(libcosim.from_osp_config_file(str(out / "OspSystemStructure.xml")), SEED_JOINTS, 4000)
+    err = max(float(np.max(np.abs(got[j] - seed_reference[j][1:]))) for j in SEED_JOINTS)
+    assert err < INTERFACE_MODELS, err
+
+
+def test_fmpy_container_runs_the_whole_seed_at_1ms_with_interface_models(tmp_path, fmu_dir, seed_reference,
+                                                                         keep_sys_path):
+    import fmpy
+    fmu = tmp_path / "arm.fmu"
+    assert main(["export", "container", str(IMPEDANCE), "--out", str(fmu), "--fmu-dir", str(fmu_dir)]) == 0
+    got = fmpy.simulate_fmu(str(fmu), stop_time=4.0, output_interval=1e-3, output=SEED_JOINTS)
+    assert len(got) == len(seed_reference.time)
+    err = max(float(np.max(np.abs(got[j] - seed_reference[j]))) for j in SEED_JOINTS)
+    assert err < INTERFACE_MODELS, err
 
 
 @pytest.mark.parametrize("target,out", [("osp", "osp_dir"), ("ssp", "x.ssp"), ("container", "x.fmu")])

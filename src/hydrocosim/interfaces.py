@@ -16,6 +16,7 @@ UNITS = {
     "N.m": {"kg": 1, "m": 2, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2},
     "kg.m2": {"kg": 1, "m": 2}, "kg/m3": {"kg": 1, "m": -3},
     "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1}, "N.m/s": {"kg": 1, "m": 2, "s": -3}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "rad/(N.m.s2)": {"kg": -1, "m": -2, "rad": 1},
 }
 
 POSITIVE, NONNEGATIVE, FINITE = "positive", "non-negative", "finite"
@@ -25,8 +26,9 @@ class Var:
     """One FMU variable. check is POSITIVE, NONNEGATIVE, FINITE or a (low, high, text) range."""
 
     def __init__(self, name, causality, unit="1", description="", start=0.0, type="Real",
-                 check=FINITE, depends=()):
+                 check=FINITE, depends=(), optional=False):
         self.name, self.causality, self.unit = name, causality, unit
+        self.optional = optional  # an input that may stay unconnected at its start value
         self.description, self.start, self.type = description, start, type
         self.check, self.depends = check, tuple(depends)
 
@@ -84,6 +86,11 @@ def cylinder_variables():
             Var("q", "input", "rad", "joint angle q_k"),
             Var("qd", "input", "rad/s", "joint rate dq_k/dt"),
             Var("u", "input", "m2", "signed valve opening: > 0 supply to piston chamber, < 0 to rod chamber"),
+            Var("qdd_free", "input", "rad/s2", "joint acceleration without this actuator's force, for the joint "
+                "model across a step", optional=True),
+            Var("Minv", "input", "rad/(N.m.s2)", "joint compliance dqdd/dQ; > 0: within a step the joint moves "
+                "as qdd_free + Minv Q from the q, qd given at the step start, 0: q and qd are held",
+                check=NONNEGATIVE, optional=True),
             Var("Q", "output", "N.m", "generalized driving force Q_k = N_k s'_k", depends=("q",)),
             Var("N", "output", "N", "rod force N_k = p1 F1 - p2 F2"),
             Var("p1", "output", "Pa", "piston chamber pressure"),
@@ -135,15 +142,20 @@ def mechanism_variables(n):
     out.append(Var("tolerance", par, "1", "relative error tolerance of the state integration", 1e-10, check=POSITIVE))
     out += [Var(f"Q[{k}]", "input", "N.m", f"generalized force on joint {k}") for k in range(1, n + 1)]
     out += [Var(f"K[{k}]", "input", "N.m/rad", f"stiffness dQ/dq of the actuator on joint {k}: within a step "
-                f"Q[{k}] acts as Q + K (q - q_start) + D (qd - qd_start)") for k in range(1, n + 1)]
-    out += [Var(f"D[{k}]", "input", "N.m.s/rad", f"damping dQ/dqd of the actuator on joint {k}")
+                f"Q[{k}] acts as Q + K (q - q_start) + D (qd - qd_start)", optional=True) for k in range(1, n + 1)]
+    out += [Var(f"D[{k}]", "input", "N.m.s/rad", f"damping dQ/dqd of the actuator on joint {k}", optional=True)
             for k in range(1, n + 1)]
     out += [Var(f"dQdt[{k}]", "input", "N.m/s", f"rate of Q[{k}] at fixed q (within a step Q[{k}] acts as "
-                f"Q + dQdt (t - t_start) + K (q - q_start) + D (qd - qd_start))") for k in range(1, n + 1)]
+                f"Q + dQdt (t - t_start) + K (q - q_start) + D (qd - qd_start))", optional=True) for k in range(1, n + 1)]
     out += [Var(f"q[{k}]", "output", "rad", f"angle of joint {k}") for k in range(1, n + 1)]
     out += [Var(f"qd[{k}]", "output", "rad/s", f"rate of joint {k}") for k in range(1, n + 1)]
     out += [Var(f"qdd[{k}]", "output", "rad/s2", f"acceleration of joint {k}",
                 depends=tuple(f"Q[{j}]" for j in range(1, n + 1))) for k in range(1, n + 1)]
+    out += [Var(f"qdd_free[{k}]", "output", "rad/s2", f"acceleration of joint {k} without its own generalized "
+                f"force: qdd - Minv Q[{k}]", depends=tuple(f"Q[{j}]" for j in range(1, n + 1) if j != k))
+            for k in range(1, n + 1)]
+    out += [Var(f"Minv[{k}]", "output", "rad/(N.m.s2)", f"compliance dqdd/dQ of joint {k}: diagonal entry "
+                f"of the inverse mass matrix") for k in range(1, n + 1)]
     out += _vec("p_tip", (0.0, 0.0, 0.0), "output", "m", "end-effector position in the base frame")
     out.append(Var("E_kin", "output", "J", "kinetic energy of the links"))
     return out

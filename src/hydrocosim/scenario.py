@@ -345,7 +345,8 @@ def load_scenario(path, step=None, stop_time=None, algorithm=None, extrapolation
         connections.append(Connection(src, dst))
     for inst in instances.values():
         for var in inst.variables.values():
-            if var.causality == "input" and (inst.name, var.name) not in fed and var.name not in inst.inputs:
+            if (var.causality == "input" and not getattr(var.spec, "optional", False) and (inst.name, var.name) not in fed
+                    and var.name not in inst.inputs):
                 chk.fail(f"instances.{inst.name}", f"input {var.name} is neither connected nor given in "
                                                    f"instances.{inst.name}.inputs")
 

@@ -115,6 +115,13 @@ def forward_dynamics(chain, q, qd, tau, gravity=ZERO):
     return cholesky_solve(mass_matrix(chain, q, rots), [tau[k] - h[k] for k in range(chain.n)])
 
 
+def joint_compliance(chain, q):
+    """diag M(q)^-1: dq_k''/dQ_k, how fast joint k answers its own generalized force (eq. 7)."""
+    m = mass_matrix(chain, q)
+    n = chain.n
+    return [cholesky_solve(m, [1.0 if i == k else 0.0 for i in range(n)])[k] for k in range(n)]
+
+
 def link_velocities(chain, q, qd):
     """Per link: (origin position and rotation in the base frame, omega and v of the origin in frame k)."""
     pos, rot = ZERO, IDENTITY

@@ -55,14 +55,22 @@ def orifice_conductance(area, p_src, p, mu, rho, dp_min=1.0):
     return mu * area / math.sqrt(2.0 * rho * max(abs(p_src - p), dp_min))
 
 
-def maxwell_weights(rate, h):
-    """(stiffness share, damping share) of a chamber that relaxes through its valve at `rate` (1/s)
-    over a step h: phi = (1 - exp(-rate h)) / (rate h) of the spring, 1 - phi of the damper."""
+def relaxation_weights(rate, h):
+    """(w_ramp, w_accel) of a chamber relaxing through its valve at `rate` (1/s), x = rate h.
+
+    A chamber is a spring k = E F^2 / V whose force relaxes as exp(-rate t). Modelled across a step
+    as linear, dQ = K dq + D dqd + R t, it carries the right impulse over h for a constant rod velocity
+    and a constant flow with K = k w_ramp, R = R0 w_ramp, w_ramp = 2 (x - 1 + exp(-x)) / x^2, and for a
+    constant acceleration with D = -k h w_accel, w_accel = 2 c - w_ramp / 3,
+    c = (x^2/2 - x + 1 - exp(-x)) / x^3.
+    """
     x = rate * h
-    if x < 1e-8:
-        return 1.0, 0.0
-    phi = -math.expm1(-x) / x
-    return phi, 1.0 - phi
+    if x < 1e-2:
+        return (1.0 + x * (-1.0 / 3.0 + x * (1.0 / 12.0 + x * (-1.0 / 60.0 + x / 360.0))),
+                x * (1.0 / 36.0 + x * (-1.0 / 90.0 + x * (1.0 / 360.0 - x / 1890.0))))
+    w = 2.0 * (x + math.expm1(-x)) / (x * x)
+    c = (0.5 * x * x - x - math.expm1(-x)) / (x * x * x)
+    return w, 2.0 * c - w / 3.0
 
 
 def implicit_orifice_stage(rhs, beta, rate, k, p_src, w):

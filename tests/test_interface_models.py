@@ -1,0 +1,137 @@
+"""Interface models across a step: the arm models each actuator (K, D, dQdt), each cylinder models its
+joint (Minv, qdd_free), so that plain Jacobi masters with held inputs run the stiff seed stably."""
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad, solve_ivp
+
+from conftest import IMPEDANCE, SEED
+from fmu_helpers import Single
+from hydrocosim.build import build_fmu
+from hydrocosim.errors import SimulationError
+from hydrocosim.interfaces import cylinder_variables
+from hydrocosim.physics import dynamics as dyn
+from hydrocosim.physics import hydraulics as hyd
+from hydrocosim.physics import kinematics as kin
+from hydrocosim.scenario import load_scenario
+from hydrocosim.simulation import co_simulate
+
+JOINTS = ("arm.q[1]", "arm.q[2]", "arm.q[3]")
+
+
+@pytest.mark.parametrize("x", [1e-4, 5e-3, 0.0099, 0.0101, 0.3, 1.0, 4.0, 30.0])
+def test_relaxation_weights_carry_the_maxwell_impulse(x):
+    """A spring k relaxing at rate lam: its force under a ramp, a constant flow and a constant acceleration,
+    integrated over h by quadrature, equals the impulse of the linear model K dq + D dqd + R t."""
+    lam, h, k = x, 1.0, 1.0
+    w, a = hyd.relaxation_weights(lam, h)
+    ramp = quad(lambda t: -k * (-math.expm1(-lam * t)) / lam, 0.0, h, epsabs=1e-14)[0]  # unit rod velocity
+    assert -k * w * h * h / 2.0 == pytest.approx(ramp, rel=1e-9)
+    accel = quad(lambda t: -k * (t / lam + math.expm1(-lam * t) / lam ** 2), 0.0, h, epsabs=1e-15)[0]
+    model = -k * w * h ** 3 / 6.0 + (-k * h * a) * h * h / 2.0  # K a t^2/2 + D a t with unit a
+    assert model == pytest.approx(accel, rel=1e-6)
+    assert 0.0 < w <= 1.0 and a >= 0.0
+
+
+def random_chain(rng, n):
+    axes = [kin.rpy_matrix(tuple(rng.uniform(-1, 1, 3))) for _ in range(n)]
+    inertias = []
+    for _ in range(n):
+        a = rng.uniform(-0.2, 0.2, (3, 3))
+        inertias.append(tuple(map(tuple, a @ a.T + 0.05 * np.eye(3))))
+    return dyn.Chain(offsets=[tuple(rng.uniform(-0.5, 0.8, 3)) for _ in range(n)],
+                     masses=list(rng.uniform(1, 8, n)), coms=[tuple(rng.uniform(-0.3, 0.5, 3)) for _ in range(n)],
+                     inertias=inertias, axes=axes, tip=(0.5, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("n", [1, 3, 6])
+def test_joint_compliance_is_the_inverse_mass_matrix_diagonal(n):
+    rng = np.random.default_rng(n)
+    chain = random_chain(rng, n)
+    q = list(rng.uniform(-2, 2, n))
+    expected = np.diag(np.linalg.inv(np.array(dyn.mass_matrix(chain, q))))
+    assert np.allclose(dyn.joint_compliance(chain, q), expected, rtol=1e-12, atol=0.0)
+
+
+def test_mechanism_free_acceleration_and_compliance(fmu_dir):
+    """qdd_free[k] + Minv[k] Q[k] is qdd[k], and qdd_free[k] does not change with Q[k]."""
+    with Single(build_fmu("Mechanism", 3, fmu_dir), inputs={"qd0[2]": 0.7}) as arm:
+        arm.set({"Q[1]": 30.0, "Q[2]": -12.0, "Q[3]": 5.0})
+        qdd = [arm.get(f"qdd[{k}]", f"qdd_free[{k}]", f"Minv[{k}]") for k in (1, 2, 3)]
+        for k, (a, f, c) in enumerate(qdd, start=1):
+            assert c > 0.0 and f + c * {1: 30.0, 2: -12.0, 3: 5.0}[k] == pytest.approx(a, rel=1e-12, abs=1e-12)
+        arm.set({"Q[2]": 40.0})
+        assert arm.get("qdd_free[2]") == pytest.approx(qdd[1][1], rel=1e-12)
+        assert arm.get("qdd_free[1]") != pytest.approx(qdd[0][1], rel=1e-6)  # the other joints' forces act
+
+
+def one_dof(p, u, inertia, y):
+    """Monolithic rate of (q, qd, p1, p2): cylinder G1 of the paper on one joint of inertia `inertia`."""
+    q, qd, p1, p2 = y
+    s, sp = kin.cylinder_kinematics(q, p["a"], p["L"], p["b"], p["d"], kin.rpy_matrix((0.0, 0.0, 0.0)))
+    torque = kin.generalized_force(kin.rod_force(p1, p2, p["F1"], p["F2"]), sp)
+    dp1, dp2 = hyd.pressure_rates(p1, p2, s, sp * qd, u, p["par"])
+    return [qd, torque / inertia, dp1, dp2]
+
+
+@pytest.mark.parametrize("u", [0.0, 8e-7, -8e-7])
+def test_cylinder_joint_model_matches_a_monolithic_one_dof_solve(fmu_dir, u):
+    """With Minv = 1/J and qdd_free = 0 the cylinder's step is the cylinder on a free joint of inertia J:
+    its pressures and its predicted joint agree with scipy's Radau on the monolithic 4-state system."""
+    spec = {v.name: v.start for v in cylinder_variables()}
+
+    class Par:
+        pass
+    par = Par()
+    for name in ("F1", "F2", "V1", "V2", "mu", "E", "rho", "p_supply", "p_tank"):
+        setattr(par, name, spec[name])
+    p = dict(a=(0.25, 0.0, 0.0), L=(0.0, 0.0, 0.0), b=(0.25, 0.0, 0.0), d=spec["d"], F1=spec["F1"],
+             F2=spec["F2"], par=par)
+    inertia, q0, qd0, p10, p20, h = 2.0, 1.3, 0.2, 6e5, 7e5, 2e-3
+    y = solve_ivp(lambda t, y: one_dof(p, u, inertia, y), (0.0, h), [q0, qd0, p10, p20], method="Radau",
+                  rtol=1e-12, atol=[1e-14, 1e-12, 1e-6, 1e-6]).y[:, -1]
+    with Single(build_fmu("HydraulicCylinder", None, fmu_dir), parameters={"p1_0": p10, "p2_0": p20},
+                inputs={"q": q0, "qd": qd0, "u": u, "Minv": 1.0 / inertia, "qdd_free": 0.0}) as cyl:
+        assert cyl.get("p1") == p10
+        cyl_s0 = cyl.get("s")
+        cyl.step(h)
+        p1, p2, sd, s = cyl.get("p1", "p2", "sd", "s")  # q not set again: at the predicted joint
+        s_ref, sp_ref = kin.cylinder_kinematics(y[0], p["a"], p["L"], p["b"], p["d"], kin.rpy_matrix((0, 0, 0)))
+        # Stormer-Verlet substeps with omega dt <= 0.05: second order, relative error of order (omega dt)^2
+        tol = 0.05 ** 2
+        assert abs(p1 - y[2]) < tol * abs(y[2] - p10) and abs(p2 - y[3]) < tol * abs(y[3] - p20)
+        assert abs(s - s_ref) < tol * abs(s_ref - cyl_s0) and sd == pytest.approx(sp_ref * y[1], rel=tol)
+        assert abs(y[2] - p10) > 1e3  # the step did something
+        # given the actual joint, the pressures follow the fluid to the actual chamber volumes
+        cyl.set({"q": y[0] + 1e-4, "qd": y[1]})
+        vol1, _ = hyd.chamber_volumes(cyl.get("s"), spec["V1"], spec["V2"], spec["F1"], spec["F2"])
+        vol1_pred, _ = hyd.chamber_volumes(s, spec["V1"], spec["V2"], spec["F1"], spec["F2"])
+        assert cyl.get("p1") == pytest.approx(p1 - spec["E"] * math.log(vol1 / vol1_pred), rel=1e-12)
+
+
+def test_held_coupling_is_unchanged_when_minv_is_zero(fmu_dir):
+    """Minv = 0 (the default, unconnected) is the held-input cylinder: qdd_free is ignored."""
+    path = build_fmu("HydraulicCylinder", None, fmu_dir)
+    out = []
+    for free in (0.0, 50.0):
+        with Single(path, inputs={"q": 1.396, "qd": 0.3, "u": 5e-7, "qdd_free": free}) as cyl:
+            for _ in range(3):
+                cyl.step(1e-3)
+            out.append(cyl.get("p1", "p2", "Q"))
+    assert out[0] == out[1]
+
+
+@pytest.mark.parametrize("propagation", ["feedthrough", "after-step"])
+def test_plain_jacobi_runs_the_seed_at_1ms_with_interface_models(fmu_dir, seed_reference, propagation):
+    """Jacobi with held inputs at 1 ms over the whole 4 s: diverges with plain force/position coupling
+    (about 0.2 s), stays within 1e-3 rad of the reference with the interface models (measured 3.9e-4 rad,
+    4.6e-4 rad when outputs are read right after the step, as libcosim does)."""
+    kw = dict(algorithm="jacobi", extrapolation=0, step=1e-3, propagation=propagation)
+    with pytest.raises(SimulationError) as failed:
+        co_simulate(load_scenario(SEED, **kw), fmu_dir=fmu_dir)
+    assert failed.value.args[1].time[-1] < 0.5
+    res = co_simulate(load_scenario(IMPEDANCE, **kw), fmu_dir=fmu_dir)
+    assert res.complete and res.time[-1] == pytest.approx(4.0)
+    err = max(float(np.max(np.abs(res[j] - seed_reference[j]))) for j in JOINTS)
+    assert err < 1e-3, err
