@@ -1,7 +1,9 @@
 """HydraulicCylinder FMU: one valve-controlled cylinder G_k turning joint k (paper eqs. 1-6).
 
 Over a step the chamber pressures follow eqs. 4-5 with the held joint angle and rate (adaptive
-TR-BDF2, closed-form implicit stages). The outputs dQ_dq, dQ_dqd, dQ_dt describe how Q would change
+TR-BDF2, closed-form implicit stages). Switching on any effect beyond the paper (end stops, friction,
+leakage, relief, cavitation, air, hoses, valve transition, spool dynamics, overlap, rated flow) moves
+the chambers to the general balance of physics.chambers, integrated by adaptive Rosenbrock (ROS2). The outputs dQ_dq, dQ_dqd, dQ_dt describe how Q would change
 across a step, for a Mechanism that models its actuators across a step (inputs K, D, dQdt).
 """
 import math
@@ -9,9 +11,16 @@ import math
 from pythonfmu import Fmi2Slave
 
 from hydrocosim_fmu_common import declare, fail, get_state, inputs_finite, set_state, to_xml_with_units, vector
-from hydrocosim_fmu_core.interfaces import cylinder_variables
+from hydrocosim_fmu_core.interfaces import cylinder_problems, cylinder_variables
+from hydrocosim_fmu_core.physics import chambers, fluid, rod, stiff
 from hydrocosim_fmu_core.physics import hydraulics as hyd
 from hydrocosim_fmu_core.physics import kinematics as kin
+
+# the parameters that switch an effect on when not 0 (the others are its coefficients)
+SWITCHES = ("end_stops", "V_dead", "b_visc", "F_coulomb", "F_static", "G_int", "G_ext1", "G_ext2", "V_line1",
+            "V_line2", "E_line", "air_fraction", "p_relief1", "p_relief2", "cavitation", "p_transition", "Re_crit",
+            "valve_order", "u_sat", "overlap", "Q_rated")
+ROD_SWITCHES = ("end_stops", "b_visc", "F_coulomb", "F_static")
 
 
 class HydraulicCylinder(Fmi2Slave):
@@ -21,12 +30,14 @@ class HydraulicCylinder(Fmi2Slave):
     to_xml = to_xml_with_units
     _get_fmu_state = get_state
     _set_fmu_state = set_state
-    state_attributes = ("time", "initialized", "p1", "p2", "substeps", "last_step", "predicted", "written")
+    state_attributes = ("time", "initialized", "p1", "p2", "spool", "substeps", "last_step", "predicted", "written")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         declare(self, cylinder_variables())
         self.p1 = self.p2 = None
+        self.spool = []  # spool states (opening, its rate) with spool dynamics
+        self.problems = []
         self.substeps = [None, None]  # last accepted substep of each chamber's integrator
         self.last_step = 0.0
         self.predicted = None  # [vol1, vol2, q, qd] at the step end as the joint model predicted them
@@ -38,15 +49,25 @@ class HydraulicCylinder(Fmi2Slave):
     def exit_initialization_mode(self):
         self.initial_state()
         self.initialized = True
+        self.problems = [f"parameter {name} must be {allowed}" for name, allowed in cylinder_problems(self.v)]
+        if self.problems:  # logged now; every step is refused (pythonfmu ignores this method's result)
+            fail(self, self.time, "; ".join(self.problems))
 
     def derive(self):
-        """What follows from the parameters: the geometry."""
-        self.geometry = (vector(self, "a"), vector(self, "L"), vector(self, "b"), self.v["d"],
+        """What follows from the parameters: the geometry and which effects beyond the paper are on."""
+        v = self.v
+        self.geometry = (vector(self, "a"), vector(self, "L"), vector(self, "b"), v["d"],
                          kin.rpy_matrix(vector(self, "rpy")))
+        on = {name for name in SWITCHES if v[name] != 0}
+        self.rod_effects = bool(on & set(ROD_SWITCHES))
+        self.general = bool(on - set(ROD_SWITCHES))  # the chambers need the general balance
+        self.par = dict(v)
 
     def initial_state(self):
         self.derive()
-        self.p1, self.p2 = float(self.v["p1_0"]), float(self.v["p2_0"])
+        v = self.v
+        self.p1, self.p2 = float(v["p1_0"]), float(v["p2_0"])
+        self.spool = [float(v["u"]), 0.0][:chambers.spool_states(self.par)]
         self.substeps, self.last_step, self.predicted = [None, None], 0.0, None
         self.dirty = True
 
@@ -69,30 +90,76 @@ class HydraulicCylinder(Fmi2Slave):
         except ValueError:  # hinges coincide at this q: no force direction; doStep refuses such a q
             s, sp, spp = -v["d"], 0.0, 0.0
         p1, p2 = self.pressures(s)
-        v["s"], v["s_prime"], v["sd"] = s, sp, sp * self.joint()[1]
+        qd = self.joint()[1]
+        v["s"], v["s_prime"], v["sd"] = s, sp, sp * qd
         v["p1"], v["p2"] = p1, p2
-        v["N"] = kin.rod_force(p1, p2, v["F1"], v["F2"])
+        n_stop, n_fric, k_rod, c_rod = self.rod_forces(s, sp * qd, sp)
+        v["N_stop"], v["N_fric"] = n_stop, n_fric
+        v["N"] = kin.rod_force(p1, p2, v["F1"], v["F2"]) + n_stop - n_fric if self.rod_effects else \
+            kin.rod_force(p1, p2, v["F1"], v["F2"])
         v["Q"] = kin.generalized_force(v["N"], sp)
-        vols = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
+        if self.general:
+            y = [p1, p2]
+            f = chambers.flows(y, self.spool, v["u"], self.par)
+            vols = chambers.volumes(s, self.par)
+            v["Qv1"], v["Qv2"], v["u_spool"] = f["Qv1"], f["Qv2"], f["x"]
+            v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = f["Q_leak"], f["Q_relief1"], f["Q_relief2"]
+            net = (f["Qv1"] + f["leak1"] - f["Q_relief1"], f["Qv2"] + f["leak2"] - f["Q_relief2"])
+            moduli = [fluid_modulus(p, self.par) for p in (p1, p2)]
+            conductances = [self.conductance(y, i) for i in (0, 1)]
+        else:
+            vols = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
+            v["Qv1"], v["Qv2"] = hyd.valve_flows(v["u"], p1, p2, v["p_supply"], v["p_tank"], v["mu"], v["rho"])
+            v["u_spool"], v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = v["u"], 0.0, 0.0, 0.0
+            net = (v["Qv1"], v["Qv2"])
+            moduli = (v["E"], v["E"])
+            conductances = [hyd.orifice_conductance(abs(v["u"]), src, p, v["mu"], v["rho"]) for p, src in
+                            zip((p1, p2), hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"]))]
         v["vol1"], v["vol2"] = vols
-        v["Qv1"], v["Qv2"] = hyd.valve_flows(v["u"], p1, p2, v["p_supply"], v["p_tank"], v["mu"], v["rho"])
         # across a step each chamber is a spring E F^2 s'^2 / V relaxing through its valve (Maxwell)
-        stiff, damp, rate_q = [], 0.0, 0.0
+        springs, damp, rate_q = [], 0.0, 0.0
         if min(vols) > 0.0:
-            for p, vol, area, src, flow in zip((p1, p2), vols, (v["F1"], v["F2"]),
-                                               hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"]),
-                                               (v["Qv1"], -v["Qv2"])):
-                g = hyd.orifice_conductance(abs(v["u"]), src, p, v["mu"], v["rho"])
-                ramp, accel = hyd.relaxation_weights(v["E"] * g / vol, self.last_step)
-                stiff.append(v["E"] * area * area / vol * ramp)
-                damp -= v["E"] * area * area / vol * self.last_step * accel * sp * sp
-                rate_q += sp * v["E"] * area * flow / vol * ramp
-        v["dQ_dq"] = hyd.locked_stiffness(v["N"], sp, spp, stiff)
-        v["dQ_dqd"] = damp
+            for e, vol, area, g, flow in zip(moduli, vols, (v["F1"], v["F2"]), conductances, (net[0], -net[1])):
+                ramp, accel = hyd.relaxation_weights(e * g / vol, self.last_step)
+                springs.append(e * area * area / vol * ramp)
+                damp -= e * area * area / vol * self.last_step * accel * sp * sp
+                rate_q += sp * e * area * flow / vol * ramp
+        v["dQ_dq"] = hyd.locked_stiffness(v["N"], sp, spp, springs) + k_rod * sp * sp
+        v["dQ_dqd"] = damp + c_rod * sp * sp
         v["dQ_dt"] = rate_q
+
+    def rod_forces(self, s, sd, sp):
+        """(N_stop, N_fric, dN/ds, dN/dsd) of the end stops and the friction at rod position s, velocity sd."""
+        v = self.v
+        if not self.rod_effects:
+            return 0.0, 0.0, 0.0, 0.0
+        n_stop = k = c = 0.0
+        if v["end_stops"]:
+            n_stop = rod.end_stop_force(s, sd, v["s_min"], v["s_max"], v["k_stop"], v["c_stop"])
+            if n_stop != 0.0:
+                k, c = -v["k_stop"], -v["c_stop"]
+        args = (v["b_visc"], v["F_coulomb"], v["F_static"], v["v_stribeck"], v["v_slip"])
+        n_fric = rod.friction_force(sd, *args)
+        if v["Minv"] > 0.0 and sp != 0.0:  # a known joint inertia: no reversal within a step
+            n_fric = rod.limited_friction(n_fric, sd, 1.0 / (v["Minv"] * sp * sp), self.last_step)
+        return n_stop, n_fric, k, c - rod.friction_slope(sd, *args)
+
+    def conductance(self, y, i):
+        """|d(net inflow of chamber i)/dp_i| of the general balance, by a central difference."""
+        dp = 1e-6 * self.v["p_supply"]
+        hi, lo = list(y), list(y)
+        hi[i] += dp
+        lo[i] -= dp
+        key = ("Qv1", "leak1", "Q_relief1") if i == 0 else ("Qv2", "leak2", "Q_relief2")
+        u, par = self.v["u"], self.par
+        fh, fl = chambers.flows(hi, self.spool, u, par), chambers.flows(lo, self.spool, u, par)
+        net = lambda f: f[key[0]] + f[key[1]] - f[key[2]]  # noqa: E731
+        return abs(net(fh) - net(fl)) / (2.0 * dp)
 
     def do_step(self, current_time, step_size):
         v = self.v
+        if self.problems:
+            return fail(self, current_time, "; ".join(self.problems))
         bad = inputs_finite(self)
         if bad:
             return fail(self, current_time, f"input {', '.join(bad)} is not finite")
@@ -101,7 +168,7 @@ class HydraulicCylinder(Fmi2Slave):
             s, sp = self.kinematics()
         except ValueError as error:
             return fail(self, current_time, f"{error} at q = {q:.6g} rad")
-        vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
+        vol1, vol2 = self.volumes(s)
         if vol1 <= 0.0 or vol2 <= 0.0:
             return fail(self, current_time, f"chamber volume is not positive (V1 + F1 s = {vol1:.6g} m3, "
                                             f"V2 - F2 s = {vol2:.6g} m3 at s = {s:.6g} m)")
@@ -109,69 +176,97 @@ class HydraulicCylinder(Fmi2Slave):
         self.predicted = None
         try:
             if v["Minv"] > 0.0:
-                p1, p2, subs = self.step_with_joint(step_size, q, qd, sp, vol1, vol2)
+                p1, p2, subs, spool = self.step_with_joint(step_size, q, qd, sp, vol1, vol2)
             else:
-                p1, p2, subs = self.step_held(step_size, sp * qd, vol1, vol2)
-        except (ArithmeticError, ValueError) as error:
+                p1, p2, subs, spool = self.step_held(step_size, s, sp * qd)
+        except (ArithmeticError, ValueError, OverflowError) as error:
             return fail(self, current_time, f"pressure integration failed: {error}")
-        if not (math.isfinite(p1) and math.isfinite(p2)):
+        if not (math.isfinite(p1) and math.isfinite(p2) and all(math.isfinite(x) for x in spool)):
             return fail(self, current_time, "chamber pressure is not finite")
-        self.p1, self.p2, self.substeps = p1, p2, subs
+        self.p1, self.p2, self.substeps, self.spool = p1, p2, subs, spool
         self.last_step = step_size
         self.written = {}
         self.time = current_time + step_size
         self.dirty = True
         return True
 
+    def volumes(self, s):
+        """(vol1, vol2) at rod displacement s."""
+        if self.general:
+            return chambers.volumes(s, self.par)
+        v = self.v
+        return hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
+
     def pressures(self, s):
         """(p1, p2) at rod displacement s: after a joint-model step, the fluid the model left in each
         chamber compressed from the predicted volume to the actual one, p = p_pred - E ln(V / V_pred)."""
         if self.predicted is None:
             return self.p1, self.p2
-        v = self.v
-        vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
+        vol1, vol2 = self.volumes(s)
         if vol1 <= 0.0 or vol2 <= 0.0:
             return self.p1, self.p2
-        return (self.p1 - v["E"] * math.log(vol1 / self.predicted[0]),
-                self.p2 - v["E"] * math.log(vol2 / self.predicted[1]))
+        e1, e2 = (fluid_modulus(p, self.par) for p in (self.p1, self.p2)) if self.general else (self.v["E"],) * 2
+        return (self.p1 - e1 * math.log(vol1 / self.predicted[0]),
+                self.p2 - e2 * math.log(vol2 / self.predicted[1]))
 
-    def chamber_inputs(self):
+    def step_held(self, h, s, sd, p1=None, p2=None, subs=None, spool=None):
+        """Eqs. 4-5 (or the general balance) over h with the rod position and velocity held."""
         v = self.v
-        src1, src2 = hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"])
-        return src1, src2, v["mu"] * abs(v["u"]) * math.sqrt(2.0 / v["rho"]), v["tolerance"] * v["p_supply"]
-
-    def step_held(self, h, sd, vol1, vol2, p1=None, p2=None, subs=None):
-        """Eqs. 4-5 over h with the rod velocity and chamber volumes held."""
-        v = self.v
-        src1, src2, k, atol = self.chamber_inputs()
         p1 = self.p1 if p1 is None else p1
         p2 = self.p2 if p2 is None else p2
         subs = self.substeps if subs is None else subs
+        spool = self.spool if spool is None else spool
+        atol = v["tolerance"] * v["p_supply"]
+        if self.general:
+            par, u = self.par, v["u"]
+
+            def rates(t, p):
+                return chambers.chamber_rates(p, s, sd, chambers.spool_at(spool, u, t, par), u, par)
+            scale = [v["p_supply"]] * 2
+            p, sub = stiff.integrate_stiff(rates, [p1, p2], h, [atol] * 2, scale, subs[0],
+                                           lambda p: chambers.project(p, par))
+            return p[0], p[1], [sub, None], chambers.spool_at(spool, u, h, par)
+        vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
+        src1, src2 = hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"])
+        k = v["mu"] * abs(v["u"]) * math.sqrt(2.0 / v["rho"])
         p1, sub1, _ = hyd.integrate_chamber(p1, h, v["E"] / vol1, k, src1, -v["F1"] * sd, atol, subs[0])
         p2, sub2, _ = hyd.integrate_chamber(p2, h, v["E"] / vol2, k, src2, v["F2"] * sd, atol, subs[1])
-        return p1, p2, [sub1, sub2]
+        return p1, p2, [sub1, sub2], spool
+
+    def generalized_force(self, p1, p2, s, sd, sp):
+        """Q = (p1 F1 - p2 F2 + N_stop - N_fric) s' (eqs. 3, 6 with the rod effects)."""
+        n_stop, n_fric, _, _ = self.rod_forces(s, sd, sp)
+        return kin.generalized_force(kin.rod_force(p1, p2, self.v["F1"], self.v["F2"]) + n_stop - n_fric, sp)
 
     def step_with_joint(self, h, q, qd, sp, vol1, vol2):
         """Eqs. 4-5 over h with the joint moving as qdd_free + Minv Q (Stormer-Verlet substeps)."""
         v = self.v
         F1, F2, E, minv, free = v["F1"], v["F2"], v["E"], v["Minv"], v["qdd_free"]
         a, L, b, d, c = self.geometry
-        p1, p2, subs = self.p1, self.p2, self.substeps
+        p1, p2, subs, spool = self.p1, self.p2, self.substeps, self.spool
         omega = math.sqrt(minv * E * (F1 * F1 / vol1 + F2 * F2 / vol2)) * abs(sp)
+        if self.rod_effects and v["end_stops"]:
+            omega = max(omega, math.sqrt(minv * v["k_stop"]) * abs(sp))
         n = max(1, math.ceil(omega * h / 0.05))
         dt = h / n
-        acc = free + minv * kin.generalized_force(kin.rod_force(p1, p2, F1, F2), sp)
+        s, _ = kin.cylinder_kinematics(q, a, L, b, d, c)
+        acc = free + minv * self.generalized_force(p1, p2, s, sp * qd, sp)
         for _ in range(n):
             qd_half = qd + 0.5 * dt * acc
             q_mid = q + 0.5 * dt * qd_half
             s, sp = kin.cylinder_kinematics(q_mid, a, L, b, d, c)
-            vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], F1, F2)
+            vol1, vol2 = self.volumes(s)
             if vol1 <= 0.0 or vol2 <= 0.0:
                 raise ValueError("a chamber volume reaches zero within the step")
-            p1, p2, subs = self.step_held(dt, sp * qd_half, vol1, vol2, p1, p2, subs)
+            p1, p2, subs, spool = self.step_held(dt, s, sp * qd_half, p1, p2, subs, spool)
             q = q + dt * qd_half
             s, sp = kin.cylinder_kinematics(q, a, L, b, d, c)
-            acc = free + minv * kin.generalized_force(kin.rod_force(p1, p2, F1, F2), sp)
+            acc = free + minv * self.generalized_force(p1, p2, s, sp * qd_half, sp)
             qd = qd_half + 0.5 * dt * acc
-        self.predicted = list(hyd.chamber_volumes(s, v["V1"], v["V2"], F1, F2)) + [q, qd]
-        return p1, p2, subs
+        self.predicted = list(self.volumes(s)) + [q, qd]
+        return p1, p2, subs, spool
+
+
+def fluid_modulus(p, par):
+    """The effective bulk modulus of a chamber at pressure p."""
+    return fluid.effective_bulk_modulus(p, par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])

@@ -4,8 +4,8 @@ The number of channels is fixed when the FMU is built (subclass ValveProgramN, s
 """
 from pythonfmu import Fmi2Slave
 
-from hydrocosim_fmu_common import declare, get_state, set_state, to_xml_with_units
-from hydrocosim_fmu_core.interfaces import TABLE, TABLE_SIZE, valve_program_variables
+from hydrocosim_fmu_common import declare, fail, get_state, set_state, to_xml_with_units
+from hydrocosim_fmu_core.interfaces import TABLE, TABLE_SIZE, valve_program_problems, valve_program_variables
 from hydrocosim_fmu_core.physics.programs import table_program, triangular_program
 
 
@@ -33,11 +33,20 @@ class ValveProgram(Fmi2Slave):
     def initial_state(self):
         pass
 
+    def problems(self):
+        """The table's inconsistencies, as 'name must be ...' phrases."""
+        return [f"parameter {name} must be {allowed}" for name, allowed in valve_program_problems(self.v)]
+
     def exit_initialization_mode(self):
         self.initialized = True
+        bad = self.problems()
+        if bad:  # logged now; every step is refused (pythonfmu ignores this method's result)
+            fail(self, self.time, "; ".join(bad))
 
     def compute_outputs(self):
         v, t = self.v, self.time
+        if self.problems():  # no interpolant: outputs keep their values
+            return
         if v["program"] == TABLE:
             m = int(v["table_n"])
             times = [v[f"table_t[{i}]"] for i in range(1, m + 1)]
@@ -50,6 +59,9 @@ class ValveProgram(Fmi2Slave):
                 v[f"u[{k}]"] = v[f"sign[{k}]"] * u
 
     def do_step(self, current_time, step_size):
+        bad = self.problems()
+        if bad:
+            return fail(self, current_time, "; ".join(bad))
         self.time = current_time + step_size
         self.dirty = True
         return True

@@ -24,8 +24,10 @@ CORE_PACKAGE = "hydrocosim_fmu_core"
 COMMON = "hydrocosim_fmu_common"
 
 SCRIPTS = {"HydraulicCylinder": "hydraulic_cylinder.py", "Mechanism": "mechanism.py",
-           "ValveProgram": "valve_program.py"}
-SIZE_ATTRIBUTE = {"Mechanism": "n_links", "ValveProgram": "n_channels"}
+           "ValveProgram": "valve_program.py", "JointTrajectory": "joint_trajectory.py",
+           "JointPositionController": "joint_position_controller.py"}
+SIZE_ATTRIBUTE = {"Mechanism": "n_links", "ValveProgram": "n_channels", "JointTrajectory": "n_channels",
+                  "JointPositionController": "n_channels"}
 
 
 

@@ -17,6 +17,10 @@ UNITS = {
     "kg.m2": {"kg": 1, "m": 2}, "kg/m3": {"kg": 1, "m": -3},
     "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1}, "N.m/s": {"kg": 1, "m": 2, "s": -3}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
     "rad/(N.m.s2)": {"kg": -1, "m": -2, "rad": 1},
+    "N/m": {"kg": 1, "s": -2}, "N.s/m": {"kg": 1, "s": -1}, "m3/(s.Pa)": {"m": 4, "s": 1, "kg": -1},
+    "m2/s": {"m": 2, "s": -1},
+    "m2/rad": {"m": 2, "rad": -1}, "m2/(rad.s)": {"m": 2, "rad": -1, "s": -1}, "m2.s/rad": {"m": 2, "s": 1, "rad": -1},
+    "rad.s": {"rad": 1, "s": 1},
 }
 
 POSITIVE, NONNEGATIVE, FINITE = "positive", "non-negative", "finite"
@@ -60,6 +64,90 @@ def _vec(prefix, values, causality, unit, description, check=FINITE):
 MU_RANGE = (lambda v: v > 0, 1.0, "a number in (0, 1]")
 
 
+SWITCH = (0, 1, "0 (off) or 1 (on)")
+
+
+def cylinder_feature_variables():
+    """Beyond the paper's ideal assumptions: each group is off at its default (the paper's model)."""
+    par = "parameter"
+    return [
+        # stroke: end stops as stiff unilateral spring-dampers on the rod, a floor on the chamber volumes
+        Var("end_stops", par, "1", "1: end stops at s_min and s_max", 0, type="Integer", check=SWITCH),
+        Var("s_min", par, "m", "rod displacement at the retracted end stop", -0.1),
+        Var("s_max", par, "m", "rod displacement at the extended end stop", 0.1),
+        Var("k_stop", par, "N/m", "end stop stiffness", 1e7, check=POSITIVE),
+        Var("c_stop", par, "N.s/m", "end stop damping (acts only while in contact)", 2e4, check=NONNEGATIVE),
+        Var("V_dead", par, "m3", "dead volume: floor of each chamber volume (0: none)", 0.0, check=NONNEGATIVE),
+        # friction on the rod: viscous plus Coulomb with a Stribeck peak, regularized at zero velocity
+        Var("b_visc", par, "N.s/m", "viscous friction coefficient", 0.0, check=NONNEGATIVE),
+        Var("F_coulomb", par, "N", "Coulomb (sliding) friction force", 0.0, check=NONNEGATIVE),
+        Var("F_static", par, "N", "static (breakaway) friction force, >= F_coulomb (0: = F_coulomb)", 0.0,
+            check=NONNEGATIVE),
+        Var("v_stribeck", par, "m/s", "Stribeck velocity: the breakaway peak decays over it", 0.01, check=POSITIVE),
+        Var("v_slip", par, "m/s", "regularization velocity of the friction sign at zero velocity", 1e-3,
+            check=POSITIVE),
+        # leakage, laminar
+        Var("G_int", par, "m3/(s.Pa)", "internal leakage conductance, piston chamber to rod chamber", 0.0,
+            check=NONNEGATIVE),
+        Var("G_ext1", par, "m3/(s.Pa)", "external leakage conductance of the piston chamber to tank", 0.0,
+            check=NONNEGATIVE),
+        Var("G_ext2", par, "m3/(s.Pa)", "external leakage conductance of the rod chamber to tank", 0.0,
+            check=NONNEGATIVE),
+        # lines and the effective bulk modulus
+        Var("V_line1", par, "m3", "hose volume added to the piston chamber", 0.0, check=NONNEGATIVE),
+        Var("V_line2", par, "m3", "hose volume added to the rod chamber", 0.0, check=NONNEGATIVE),
+        Var("E_line", par, "Pa", "hose wall compliance as a bulk modulus, in series with the fluid's (0: rigid)",
+            0.0, check=NONNEGATIVE),
+        Var("air_fraction", par, "1", "entrained air volume fraction at p_atm (0: none)", 0.0,
+            check=(0.0, 0.5, "a number in [0, 0.5]")),
+        Var("p_atm", par, "Pa", "pressure at which air_fraction is given", 1.013e5, check=POSITIVE),
+        Var("kappa", par, "1", "polytropic exponent of the air (1: isothermal, 1.4: adiabatic)", 1.0,
+            check=POSITIVE),
+        # pressure limits
+        Var("p_relief1", par, "Pa", "cracking pressure of the piston chamber's relief valve (0: none)", 0.0,
+            check=NONNEGATIVE),
+        Var("p_relief2", par, "Pa", "cracking pressure of the rod chamber's relief valve (0: none)", 0.0,
+            check=NONNEGATIVE),
+        Var("G_relief", par, "m3/(s.Pa)", "relief valve conductance above its cracking pressure", 1e-9,
+            check=POSITIVE),
+        Var("cavitation", par, "1", "1: a chamber's pressure does not fall below p_vapor", 0, type="Integer",
+            check=SWITCH),
+        Var("p_vapor", par, "Pa", "vapour (cavitation) pressure", 2e3, check=NONNEGATIVE),
+        # valve
+        Var("p_transition", par, "Pa", "laminar-turbulent transition pressure drop of the valve edges "
+            "(0: the paper's turbulent law)", 0.0, check=NONNEGATIVE),
+        Var("Re_crit", par, "1", "critical Reynolds number: > 0 sets the transition from it and nu instead", 0.0,
+            check=NONNEGATIVE),
+        Var("nu", par, "m2/s", "kinematic viscosity of the fluid", 4e-5, check=POSITIVE),
+        Var("valve_order", par, "1", "spool dynamics: 0 instantaneous (paper), 1 first order, 2 second order",
+            0, type="Integer", check=(0, 2, "0, 1 or 2")),
+        Var("tau_valve", par, "s", "time constant of first-order spool dynamics", 0.01, check=POSITIVE),
+        Var("omega_valve", par, "rad/s", "natural frequency of second-order spool dynamics", 150.0, check=POSITIVE),
+        Var("zeta_valve", par, "1", "damping ratio of second-order spool dynamics", 0.7, check=POSITIVE),
+        Var("u_sat", par, "m2", "saturation of the spool opening |u| (0: none)", 0.0, check=NONNEGATIVE),
+        Var("overlap", par, "m2", "spool overlap as opening area: > 0 overlap (dead band), < 0 underlap", 0.0),
+        Var("Q_rated", par, "m3/s", "rated flow of one edge at opening u_rated and drop dp_rated "
+            "(0: from mu and rho)", 0.0, check=NONNEGATIVE),
+        Var("u_rated", par, "m2", "opening at which Q_rated is given", 1e-6, check=POSITIVE),
+        Var("dp_rated", par, "Pa", "pressure drop across one edge at which Q_rated is given", 3.5e6, check=POSITIVE),
+    ]
+
+
+def cylinder_problems(p):
+    """(name, allowed) problems of a HydraulicCylinder's parameters taken together."""
+    out = []
+    if p["end_stops"] and not p["s_min"] < p["s_max"]:
+        out.append(("s_max", f"greater than s_min = {p['s_min']:g} m"))
+    for name in ("p_relief1", "p_relief2"):
+        if p[name] != 0 and not p[name] > p["p_tank"]:
+            out.append((name, f"0 (no relief valve) or above p_tank = {p['p_tank']:g} Pa"))
+    if p["F_static"] != 0 and p["F_static"] < p["F_coulomb"]:
+        out.append(("F_static", f"0 or at least F_coulomb = {p['F_coulomb']:g} N"))
+    if p["Q_rated"] != 0 and p["overlap"] >= p["u_rated"]:
+        out.append(("overlap", f"below u_rated = {p['u_rated']:g} m2"))
+    return out
+
+
 def cylinder_variables():
     """HydraulicCylinder: one valve-controlled cylinder G_k (defaults: the paper's example, G1)."""
     par = "parameter"
@@ -83,6 +171,9 @@ def cylinder_variables():
             Var("p2_0", par, "Pa", "initial rod chamber pressure", 1.0e5, check=NONNEGATIVE),
             Var("tolerance", par, "1", "relative local error tolerance of the pressure integration (x p_supply)",
                 1e-10, check=POSITIVE),
+        ]
+        + cylinder_feature_variables()
+        + [
             Var("q", "input", "rad", "joint angle q_k"),
             Var("qd", "input", "rad/s", "joint rate dq_k/dt"),
             Var("u", "input", "m2", "signed valve opening: > 0 supply to piston chamber, < 0 to rod chamber"),
@@ -91,8 +182,8 @@ def cylinder_variables():
             Var("Minv", "input", "rad/(N.m.s2)", "joint compliance dqdd/dQ; > 0: within a step the joint moves "
                 "as qdd_free + Minv Q from the q, qd given at the step start, 0: q and qd are held",
                 check=NONNEGATIVE, optional=True),
-            Var("Q", "output", "N.m", "generalized driving force Q_k = N_k s'_k", depends=("q",)),
-            Var("N", "output", "N", "rod force N_k = p1 F1 - p2 F2"),
+            Var("Q", "output", "N.m", "generalized driving force Q_k = N_k s'_k", depends=("q", "qd")),
+            Var("N", "output", "N", "rod force N_k = p1 F1 - p2 F2 (+ N_stop - N_fric)", depends=("q", "qd")),
             Var("p1", "output", "Pa", "piston chamber pressure"),
             Var("p2", "output", "Pa", "rod chamber pressure"),
             Var("dQ_dq", "output", "N.m/rad", "interface stiffness dQ/dq: the locked fluid, -E (F1^2/V1 + "
@@ -108,6 +199,13 @@ def cylinder_variables():
             Var("Qv2", "output", "m3/s", "valve flow into the rod chamber", depends=("u",)),
             Var("vol1", "output", "m3", "piston chamber volume V1 + F1 s", depends=("q",)),
             Var("vol2", "output", "m3", "rod chamber volume V2 - F2 s", depends=("q",)),
+            Var("N_stop", "output", "N", "end stop force on the rod", depends=("q", "qd")),
+            Var("N_fric", "output", "N", "friction force on the rod, opposing sd", depends=("q", "qd")),
+            Var("u_spool", "output", "m2", "spool opening acting on the valve edges (= u without spool dynamics)",
+                depends=("u",)),
+            Var("Q_leak", "output", "m3/s", "internal leakage flow, piston to rod chamber"),
+            Var("Q_relief1", "output", "m3/s", "relief flow out of the piston chamber"),
+            Var("Q_relief2", "output", "m3/s", "relief flow out of the rod chamber"),
         ]
     )
 
@@ -184,12 +282,87 @@ def valve_program_variables(n, table_size):
     return out
 
 
+LINEAR, SMOOTHSTEP = 1, 2
+
+
+def joint_trajectory_variables(n, table_size):
+    """JointTrajectory with n channels: a time table of joint targets q_ref and their rates qd_ref."""
+    par = "parameter"
+    out = [
+        Var("interpolation", par, "1", "1: piecewise linear, 2: piecewise cubic with zero slope at every table "
+            "point (smoothstep: continuous qd_ref)", SMOOTHSTEP, type="Integer",
+            check=(1, 2, "1 (piecewise linear) or 2 (smoothstep)")),
+        Var("table_n", par, "1", f"number of table points used (1..{table_size})", 1, type="Integer",
+            check=(1, table_size, f"an integer from 1 to {table_size}")),
+    ]
+    out += [Var(f"table_t[{i}]", par, "s", f"time of table point {i}", float(i - 1)) for i in range(1, table_size + 1)]
+    out += [Var(f"table_q[{k},{i}]", par, "rad", f"target angle of channel {k} at table point {i}", 0.0)
+            for k in range(1, n + 1) for i in range(1, table_size + 1)]
+    out += [Var(f"q_ref[{k}]", "output", "rad", f"target angle of channel {k}, held outside the table")
+            for k in range(1, n + 1)]
+    out += [Var(f"qd_ref[{k}]", "output", "rad/s", f"target rate of channel {k}: the time derivative of q_ref[{k}], "
+                "0 outside the table") for k in range(1, n + 1)]
+    return out
+
+
+SIGN_RANGE = (lambda v: v in (1.0, -1.0), 1.0, "1 or -1")
+
+
+def joint_controller_variables(n):
+    """JointPositionController with n channels: PID with velocity feed-forward, joint targets to valve openings."""
+    par = "parameter"
+    out = []
+    for k in range(1, n + 1):
+        out += [
+            Var(f"Kp[{k}]", par, "m2/rad", f"proportional gain of channel {k}", 2e-5, check=NONNEGATIVE),
+            Var(f"Ki[{k}]", par, "m2/(rad.s)", f"integral gain of channel {k}", 0.0, check=NONNEGATIVE),
+            Var(f"Kd[{k}]", par, "m2.s/rad", f"derivative gain of channel {k}, on qd_ref - qd", 0.0,
+                check=NONNEGATIVE),
+            Var(f"Kff[{k}]", par, "m2.s/rad", f"velocity feed-forward gain of channel {k}, on qd_ref", 0.0,
+                check=NONNEGATIVE),
+            Var(f"u_max[{k}]", par, "m2", f"output saturation of channel {k}: -u_max <= u <= u_max", 1e-6, check=POSITIVE),
+            Var(f"sign[{k}]", par, "1", f"valve direction that raises the angle of channel {k} (1 or -1)", 1.0,
+                check=SIGN_RANGE),
+            Var(f"I0[{k}]", par, "rad.s", f"initial integral of the error of channel {k}", 0.0),
+        ]
+    for name, unit, text in (("q_ref", "rad", "target angle"), ("qd_ref", "rad/s", "target rate"),
+                             ("q", "rad", "measured angle"), ("qd", "rad/s", "measured rate")):
+        out += [Var(f"{name}[{k}]", "input", unit, f"{text} of channel {k}") for k in range(1, n + 1)]
+    out += [Var(f"u[{k}]", "output", "m2", f"signed valve opening of channel {k}: sign (Kp e + Ki I + Kd (qd_ref - "
+                "qd) + Kff qd_ref), e = q_ref - q, limited to u_max",
+                depends=(f"q_ref[{k}]", f"qd_ref[{k}]", f"q[{k}]", f"qd[{k}]")) for k in range(1, n + 1)]
+    out += [Var(f"I[{k}]", "output", "rad.s", f"integral I of the error of channel {k} (the integrator state)")
+            for k in range(1, n + 1)]
+    return out
+
+
+def table_time_problems(p):
+    """(name, allowed) for every table_t[i] not above table_t[i-1] among the table_n points used."""
+    n = int(p["table_n"])
+    if n < 1 or f"table_t[{n}]" not in p:  # an FMU's table_n is not range-checked when it is set
+        return [("table_n", "an integer from 1 to the table size")]
+    return [(f"table_t[{i}]", f"greater than table_t[{i - 1}] = {p[f'table_t[{i - 1}]']!r}: table_t must be "
+             f"strictly increasing over the table_n = {n} points used")
+            for i in range(2, n + 1) if not p[f"table_t[{i}]"] > p[f"table_t[{i - 1}]"]]
+
+
+def valve_program_problems(p):
+    """(name, allowed) problems of a ValveProgram's parameters: its table, when it is used."""
+    return table_time_problems(p) if p["program"] == TABLE else []
+
+
 TABLE_SIZE = 32
 
+# check: optional, the parameter values in force -> [(parameter name, what is allowed)], for what
+# one Var's range cannot say (the scenario loader and the FMU at initialization both use it)
 MODELS = {
-    "HydraulicCylinder": {"size_key": None, "variables": lambda size: cylinder_variables()},
+    "HydraulicCylinder": {"size_key": None, "variables": lambda size: cylinder_variables(), "check": cylinder_problems},
     "Mechanism": {"size_key": "links", "variables": mechanism_variables},
-    "ValveProgram": {"size_key": "channels", "variables": lambda size: valve_program_variables(size, TABLE_SIZE)},
+    "ValveProgram": {"size_key": "channels", "variables": lambda size: valve_program_variables(size, TABLE_SIZE),
+                     "check": valve_program_problems},
+    "JointTrajectory": {"size_key": "channels", "variables": lambda size: joint_trajectory_variables(size, TABLE_SIZE),
+                        "check": table_time_problems},
+    "JointPositionController": {"size_key": "channels", "variables": joint_controller_variables},
 }
 
 
@@ -235,7 +408,9 @@ def update_readme(path):
     """Rewrite the FMU tables of the README at path from the declarations above."""
     heads = {"### HydraulicCylinder": cylinder_variables(),
              "### Mechanism (n links; the table shows n = 3)": mechanism_variables(3),
-             "### ValveProgram (n channels; the table shows n = 3)": valve_program_variables(3, TABLE_SIZE)}
+             "### ValveProgram (n channels; the table shows n = 3)": valve_program_variables(3, TABLE_SIZE),
+             "### JointTrajectory (n channels; the table shows n = 3)": joint_trajectory_variables(3, TABLE_SIZE),
+             "### JointPositionController (n channels; the table shows n = 3)": joint_controller_variables(3)}
     with open(path, encoding="utf-8") as f:
         text = f.read()
     for head, variables in heads.items():

@@ -208,8 +208,13 @@ def _load_instance(chk, name, table, base):
                 if problem:
                     chk.fail(where, f"must be {problem}, got {value!r}")
                 getattr(inst, section)[flat] = float(value) if var.type == "Real" else value
-        if section == "parameters" and inst.model == "ValveProgram" and "table_t" in values:
+        if section == "parameters" and inst.model in ("ValveProgram", "JointTrajectory") and "table_t" in values:
             inst.parameters["table_n"] = len(values["table_t"])  # a table sets its own length
+    check = interfaces.MODELS[inst.model].get("check") if inst.model else None
+    if check:  # what the parameters must satisfy together
+        in_force = {n: inst.parameter(n) for n, v in inst.variables.items() if v.causality == "parameter"}
+        for pname, allowed in check(in_force)[:1]:
+            chk.fail(f"{key}.parameters.{pname}", f"must be {allowed}, got {in_force[pname]!r}")
     return inst
 
 
@@ -249,6 +254,11 @@ def _check_volumes(chk, scenario):
                 chk.fail(f"instances.{inst.name}.parameters",
                          f"chamber volume {label} = {vol:.4g} m3 at the initial configuration (q = {q0:.4g} rad, "
                          f"s = {s:.4g} m); it must be positive")
+        if p("end_stops") and not p("s_min") <= s <= p("s_max"):
+            name = "s_max" if s > p("s_max") else "s_min"
+            chk.fail(f"instances.{inst.name}.parameters.{name}",
+                     f"the stroke [s_min, s_max] = [{p('s_min'):.4g}, {p('s_max'):.4g}] m must contain the initial "
+                     f"extension s = {s:.4g} m (at q = {q0:.4g} rad)")
         if not p("p_tank") < p("p_supply"):
             chk.fail(f"instances.{inst.name}.parameters.p_tank", "must be below p_supply")
 

@@ -1,0 +1,84 @@
+"""A small adaptive L-stable integrator for the stiff chamber states beyond the paper's model."""
+import math
+
+_D = 1.0 / (2.0 + math.sqrt(2.0))
+_E32 = 6.0 + math.sqrt(2.0)
+
+
+def solve_dense(a, b):
+    """x with a x = b by Gaussian elimination with partial pivoting (a: list of rows, small n)."""
+    n = len(b)
+    m = [list(row) + [b[i]] for i, row in enumerate(a)]
+    for col in range(n):
+        piv = max(range(col, n), key=lambda r: abs(m[r][col]))
+        if m[piv][col] == 0.0:
+            raise ArithmeticError("singular iteration matrix")
+        m[col], m[piv] = m[piv], m[col]
+        for r in range(col + 1, n):
+            f = m[r][col] / m[col][col]
+            if f:
+                for c in range(col, n + 1):
+                    m[r][c] -= f * m[col][c]
+    x = [0.0] * n
+    for r in reversed(range(n)):
+        x[r] = (m[r][n] - sum(m[r][c] * x[c] for c in range(r + 1, n))) / m[r][r]
+    return x
+
+
+def jacobian(f, t, y, fy, scale):
+    """Forward-difference Jacobian of f(t, .) at y, increments relative to `scale` per state."""
+    n = len(y)
+    cols = []
+    for j in range(n):
+        dy = 1e-7 * max(abs(y[j]), scale[j])
+        yj = list(y)
+        yj[j] += dy
+        fj = f(t, yj)
+        cols.append([(fj[i] - fy[i]) / dy for i in range(n)])
+    return [[cols[j][i] for j in range(n)] for i in range(n)]
+
+
+def rosenbrock23_step(f, t, y, h, jac, ft):
+    """One step of the L-stable Rosenbrock W-method of Shampine and Reichelt (MATLAB's ode23s): second
+    order, with a third-order error estimate; returns (y_new, error estimate)."""
+    n, d = len(y), _D
+    w = [[(1.0 if i == j else 0.0) - h * d * jac[i][j] for j in range(n)] for i in range(n)]
+    f0 = f(t, y)
+    k1 = solve_dense(w, [f0[i] + h * d * ft[i] for i in range(n)])
+    f1 = f(t + 0.5 * h, [y[i] + 0.5 * h * k1[i] for i in range(n)])
+    k2 = solve_dense(w, [f1[i] - k1[i] for i in range(n)])
+    k2 = [k2[i] + k1[i] for i in range(n)]
+    y_new = [y[i] + h * k2[i] for i in range(n)]
+    f2 = f(t + h, y_new)
+    k3 = solve_dense(w, [f2[i] - _E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + h * d * ft[i] for i in range(n)])
+    return y_new, [h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]) for i in range(n)]
+
+
+def integrate_stiff(f, y, h, atol, scale, substep=None, project=None, max_steps=200000):
+    """Advance y' = f(t, y) over t in [0, h] by the adaptive Rosenbrock method above (per state tolerance
+    atol[i]); `project` maps each accepted state onto its admissible set. The Jacobian is formed at the
+    start and again after a rejected substep (a W-method keeps its order with an outdated one).
+    Returns (y, last substep)."""
+    t, dt, count = 0.0, (h if substep is None else min(substep, h)), 0
+    jac = None
+    while h - t > 1e-15 * h:
+        dt = min(dt, h - t)
+        fy = f(t, y)
+        if jac is None:
+            jac = jacobian(f, t, y, fy, scale)
+            dt_t = 1e-7 * h
+            ft = [(a - b) / dt_t for a, b in zip(f(t + dt_t, y), fy)]
+        y_new, err = rosenbrock23_step(f, t, y, dt, jac, ft)
+        e = max(abs(err[i]) / atol[i] for i in range(len(y)))
+        if not math.isfinite(e):
+            e = 1e10
+        if e <= 1.0:
+            t += dt
+            y = project(y_new) if project else y_new
+            count += 1
+        else:
+            jac = None
+        dt *= min(4.0, max(0.2, 0.9 * e ** (-1.0 / 3.0))) if e > 0.0 else 4.0
+        if count > max_steps or dt < 1e-14 * h:
+            raise ArithmeticError("stiff chamber integration did not converge")
+    return y, dt

@@ -1,0 +1,60 @@
+"""The 4/3 valve beyond the paper's ideal orifice: laminar-turbulent transition, overlap and underlap,
+rated-flow parametrization, spool dynamics with saturation (MODEL.md eqs. 4, 5 are the limit case)."""
+import cmath
+import math
+
+
+def regularized_orifice_flow(coefficient, p_up, p_down, p_transition):
+    """q = c dp / (dp^2 + p_tr^2)^(1/4): the turbulent law c sign(dp) sqrt|dp| for |dp| >> p_tr, laminar
+    (linear, slope c / sqrt(p_tr)) for |dp| << p_tr; p_tr = 0 gives the paper's law exactly."""
+    dp = p_up - p_down
+    if p_transition <= 0.0:
+        return coefficient * (math.sqrt(dp) if dp >= 0.0 else -math.sqrt(-dp))
+    return coefficient * dp / math.sqrt(math.sqrt(dp * dp + p_transition * p_transition))
+
+
+def transition_pressure(area, mu, rho, nu, re_crit):
+    """p_tr at which an edge of opening `area` reaches Re = re_crit: v = mu sqrt(2 dp / rho),
+    Re = v D_h / nu with D_h = sqrt(4 area / pi), so p_tr = rho / 2 (re_crit nu / (mu D_h))^2."""
+    if area <= 0.0:
+        return 0.0
+    d_h = math.sqrt(4.0 * area / math.pi)
+    return 0.5 * rho * (re_crit * nu / (mu * d_h)) ** 2
+
+
+def edge_coefficient(mu, rho, q_rated, u_rated, dp_rated):
+    """Flow per unit opening area and sqrt(Pa): mu sqrt(2 / rho), or Q_rated / (u_rated sqrt(dp_rated))."""
+    if q_rated > 0.0:
+        return q_rated / (u_rated * math.sqrt(dp_rated))
+    return mu * math.sqrt(2.0 / rho)
+
+
+def edge_areas(x, overlap):
+    """(P->1, 1->T, P->2, 2->T) opening areas of a critical-centre spool shifted by the overlap:
+    each edge opens past `overlap` (> 0 a dead band, < 0 an underlap that leaks at centre)."""
+    return (max(0.0, x - overlap), max(0.0, -x - overlap), max(0.0, -x - overlap), max(0.0, x - overlap))
+
+
+def saturate(x, limit):
+    """x clipped to [-limit, limit]; limit 0 means no saturation."""
+    return x if limit <= 0.0 else max(-limit, min(limit, x))
+
+
+def spool_response(x, xd, u, t, order, tau, omega, zeta):
+    """(x(t), x'(t)) of the spool opening after time t under a held command u, exactly: first order
+    x' = (u - x)/tau, or second order x'' = omega^2 (u - x) - 2 zeta omega x' (matrix exponential)."""
+    if order == 1:
+        return u + (x - u) * math.exp(-t / tau), 0.0
+    y, yd = x - u, xd
+    s = -zeta * omega  # half the trace of [[0, 1], [-omega^2, -2 zeta omega]]
+    d2 = s * s - omega * omega
+    d = cmath.sqrt(d2)
+    if abs(d) * t < 1e-4:
+        ch, sh = 1.0 + d2 * t * t / 2.0, t * (1.0 + d2 * t * t / 6.0)  # cosh(d t), sinh(d t) / d
+    else:
+        ch, sh = cmath.cosh(d * t), cmath.sinh(d * t) / d
+    e = math.exp(s * t)
+    # e^{At} = e^{st} (cosh(dt) I + sinh(dt)/d (A - s I))
+    y_new = e * (ch * y + sh * (-s * y + yd))
+    yd_new = e * (ch * yd + sh * (-omega * omega * y + (-2.0 * zeta * omega - s) * yd))
+    return u + complex(y_new).real, complex(yd_new).real
