@@ -610,7 +610,7 @@ def mirror_toml(env, sc):
     for inst in sc.instances.values():
         for var in inst.inputs:
             index(ins, inst.name, var)
-    n_io = 40
+    n_io = 64
     if any(len(v) > n_io for v in list(ins.values()) + list(outs.values())):
         raise RuntimeError(f"the no-op FMU has {n_io} inputs and outputs, too few to mirror {sc.path}")
     connected = {d for _, d in conns}

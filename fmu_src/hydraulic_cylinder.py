@@ -11,15 +11,11 @@ import math
 from pythonfmu import Fmi2Slave
 
 from hydrocosim_fmu_common import declare, fail, get_state, inputs_finite, set_state, to_xml_with_units, vector
-from hydrocosim_fmu_core.interfaces import cylinder_problems, cylinder_variables
+from hydrocosim_fmu_core.interfaces import CYLINDER_SWITCHES, cylinder_problems, cylinder_variables
 from hydrocosim_fmu_core.physics import chambers, fluid, rod, stiff
 from hydrocosim_fmu_core.physics import hydraulics as hyd
 from hydrocosim_fmu_core.physics import kinematics as kin
 
-# the parameters that switch an effect on when not 0 (the others are its coefficients)
-SWITCHES = ("end_stops", "V_dead", "b_visc", "F_coulomb", "F_static", "G_int", "G_ext1", "G_ext2", "V_line1",
-            "V_line2", "E_line", "air_fraction", "p_relief1", "p_relief2", "cavitation", "p_transition", "Re_crit",
-            "valve_order", "u_sat", "overlap", "Q_rated")
 ROD_SWITCHES = ("end_stops", "b_visc", "F_coulomb", "F_static")
 
 
@@ -58,7 +54,7 @@ class HydraulicCylinder(Fmi2Slave):
         v = self.v
         self.geometry = (vector(self, "a"), vector(self, "L"), vector(self, "b"), v["d"],
                          kin.rpy_matrix(vector(self, "rpy")))
-        on = {name for name in SWITCHES if v[name] != 0}
+        on = {name for name in CYLINDER_SWITCHES if v[name] != 0}
         self.rod_effects = bool(on & set(ROD_SWITCHES))
         self.general = bool(on - set(ROD_SWITCHES))  # the chambers need the general balance
         self.par = dict(v)

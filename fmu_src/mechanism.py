@@ -11,7 +11,7 @@ from hydrocosim_fmu_common import declare, fail, get_state, inputs_finite, set_s
 from hydrocosim_fmu_core.interfaces import mechanism_variables
 from hydrocosim_fmu_core.physics import dynamics as dyn
 from hydrocosim_fmu_core.physics.integrators import integrate_dopri
-from hydrocosim_fmu_core.physics.kinematics import rpy_matrix
+from hydrocosim_fmu_core.physics.kinematics import matrix_rpy, rpy_matrix
 
 
 class Mechanism(Fmi2Slave):
@@ -54,6 +54,7 @@ class Mechanism(Fmi2Slave):
             axes=[rpy_matrix(vector(self, f"rpy[{k},")) for k in range(1, n + 1)],
             tip=vector(self, "tip"),
         )
+        self.chain = dyn.with_payload(self.chain, v["m_payload"], vector(self, "tip"))
         self.gravity = vector(self, "g")
 
     def initial_state(self):
@@ -78,8 +79,9 @@ class Mechanism(Fmi2Slave):
             v[f"q[{k + 1}]"], v[f"qd[{k + 1}]"], v[f"qdd[{k + 1}]"] = q[k], qd[k], qdd[k]
         for k, c in enumerate(dyn.joint_compliance(self.chain, q)):
             v[f"Minv[{k + 1}]"], v[f"qdd_free[{k + 1}]"] = c, qdd[k] - c * v[f"Q[{k + 1}]"]
-        for j, x in enumerate(dyn.tip_position(self.chain, q)):
-            v[f"p_tip[{j + 1}]"] = x
+        position, rotation = dyn.tip_pose(self.chain, q)
+        for j, (x, angle) in enumerate(zip(position, matrix_rpy(rotation))):
+            v[f"p_tip[{j + 1}]"], v[f"rpy_tip[{j + 1}]"] = x, angle
         v["E_kin"] = dyn.kinetic_energy(self.chain, q, qd)
 
     def do_step(self, current_time, step_size):

@@ -65,6 +65,10 @@ MU_RANGE = (lambda v: v > 0, 1.0, "a number in (0, 1]")
 
 
 SWITCH = (0, 1, "0 (off) or 1 (on)")
+# the cylinder parameters that switch an effect beyond the paper on when not 0 (the others are coefficients)
+CYLINDER_SWITCHES = ("end_stops", "V_dead", "b_visc", "F_coulomb", "F_static", "G_int", "G_ext1", "G_ext2",
+                     "V_line1", "V_line2", "E_line", "air_fraction", "p_relief1", "p_relief2", "cavitation",
+                     "p_transition", "Re_crit", "valve_order", "u_sat", "overlap", "Q_rated")
 
 
 def cylinder_feature_variables():
@@ -237,6 +241,8 @@ def mechanism_variables(n):
         out.append(Var(f"qd0[{k}]", par, "rad/s", f"initial rate of joint {k}", 0.0))
     out += _vec("g", (0.0, 0.0, -9.81), par, "m/s2", "gravity in the base frame (the example's plane is horizontal)")
     out += _vec("tip", PAPER_LINK["L"], par, "m", f"end-effector point in frame {n}")
+    out.append(Var("m_payload", par, "kg", "payload: a point mass at the end-effector point (0: none)", 0.0,
+                   check=NONNEGATIVE))
     out.append(Var("tolerance", par, "1", "relative error tolerance of the state integration", 1e-10, check=POSITIVE))
     out += [Var(f"Q[{k}]", "input", "N.m", f"generalized force on joint {k}") for k in range(1, n + 1)]
     out += [Var(f"K[{k}]", "input", "N.m/rad", f"stiffness dQ/dq of the actuator on joint {k}: within a step "
@@ -255,6 +261,8 @@ def mechanism_variables(n):
     out += [Var(f"Minv[{k}]", "output", "rad/(N.m.s2)", f"compliance dqdd/dQ of joint {k}: diagonal entry "
                 f"of the inverse mass matrix") for k in range(1, n + 1)]
     out += _vec("p_tip", (0.0, 0.0, 0.0), "output", "m", "end-effector position in the base frame")
+    out += [Var(f"rpy_tip[{j + 1}]", "output", "rad", f"tool orientation (frame {n} in the base frame) as "
+                f"roll-pitch-yaw, {'rpy'[j]}") for j in range(3)]
     out.append(Var("E_kin", "output", "J", "kinetic energy of the links"))
     return out
 

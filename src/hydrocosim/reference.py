@@ -10,7 +10,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .errors import InputError
-from .interfaces import TABLE
+from .interfaces import CYLINDER_SWITCHES, TABLE
 from .physics import dynamics as dyn
 from .physics import hydraulics as hyd
 from .physics import kinematics as kin
@@ -46,6 +46,7 @@ def chain_of(inst):
                       [vec("c", k) for k in range(1, n + 1)], inertias,
                       [kin.rpy_matrix(vec("rpy", k)) for k in range(1, n + 1)],
                       tuple(p(f"tip[{j}]") for j in (1, 2, 3)))
+    chain = dyn.with_payload(chain, p("m_payload"), chain.tip)
     return chain, tuple(p(f"g[{j}]") for j in (1, 2, 3))
 
 
@@ -89,6 +90,10 @@ class MonolithicModel:
         for inst in scenario.instances.values():
             if inst.model != "HydraulicCylinder":
                 continue
+            beyond = [name for name in CYLINDER_SWITCHES if inst.parameter(name) != 0]
+            if beyond:
+                raise fail(f"instances.{inst.name}.parameters.{beyond[0]}: the monolithic reference is the paper's "
+                           f"model; it has no effects beyond it (end stops, friction, leakage, ...)")
             srcq, srcqd = feeds.get((inst.name, "q")), feeds.get((inst.name, "qd"))
             if srcq is None and srcqd is None:
                 k, held = None, (inst.inputs["q"], inst.inputs["qd"])

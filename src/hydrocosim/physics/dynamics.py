@@ -156,6 +156,25 @@ def potential_energy(chain, q, gravity=ZERO):
     return total
 
 
+def with_payload(chain, mass, point):
+    """The chain with a point mass rigidly fixed at `point` of the last link (mass and central inertia
+    of the last link combined by the parallel-axis theorem)."""
+    if mass <= 0.0:
+        return chain
+    m, c, i = chain.masses[-1], chain.coms[-1], chain.inertias[-1]
+    total = m + mass
+    com = scale(1.0 / total, add(scale(m, c), scale(mass, point)))
+    inertia = madd(madd(i, point_mass_inertia(m, sub(c, com))), point_mass_inertia(mass, sub(point, com)))
+    return Chain(chain.offsets, chain.masses[:-1] + [total], chain.coms[:-1] + [com],
+                 chain.inertias[:-1] + [inertia], chain.axes, chain.tip)
+
+
+def tip_pose(chain, q):
+    """(position, rotation matrix) of the tool frame: the last link's frame, placed at chain.tip."""
+    pos, rot, _, _ = link_velocities(chain, q, [0.0] * chain.n)[-1]
+    return add(pos, matvec(rot, chain.tip)), rot
+
+
 def tip_position(chain, q):
     """Position of the end-effector point (chain.tip in the last frame) in the base frame."""
     pos, rot, _, _ = link_velocities(chain, q, [0.0] * chain.n)[-1]

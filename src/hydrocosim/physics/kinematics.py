@@ -27,6 +27,12 @@ def rpy_matrix(rpy):
     )
 
 
+def matrix_rpy(r):
+    """Roll-pitch-yaw angles of a rotation matrix, the inverse of rpy_matrix (pitch in [-pi/2, pi/2])."""
+    pitch = math.asin(max(-1.0, min(1.0, -r[2][0])))
+    return math.atan2(r[2][1], r[2][2]), pitch, math.atan2(r[1][0], r[0][0])
+
+
 def joint_rotation(q, c=IDENTITY):
     """R_k(q) = C_k R_z(q): frame k to frame k-1 (the transpose of the paper's T_k)."""
     return matmul(c, rot_z(q))
