@@ -1,4 +1,4 @@
-"""Command line: hydrocosim run | reference | build."""
+"""Command line: hydrocosim run | reference | export | build | sweep."""
 import argparse
 import sys
 from pathlib import Path
@@ -70,6 +70,14 @@ def _parser():
     exp.add_argument("--extrapolation", type=int, choices=[0, 1, 2])
     exp.add_argument("--propagation", choices=["feedthrough", "after-step"])
     exp.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
+    swp = sub.add_parser("sweep", help="run the parameter study declared in a scenario's [study] table on Dask")
+    swp.add_argument("scenario", help="scenario TOML file with a [study] table")
+    swp.add_argument("--scheduler", help="address of a running Dask scheduler (default: an embedded LocalCluster)")
+    swp.add_argument("--workers", type=int, default=2, help="worker processes of the embedded cluster (default 2)")
+    swp.add_argument("--out", help="output folder (default: results/<scenario name>_study)")
+    swp.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where FMUs are built (default: build/fmus)")
+    swp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    swp.add_argument("--no-plots", action="store_true", help="write study.parquet only")
     bld = sub.add_parser("build", help="build the FMUs a scenario needs and print their paths")
     bld.add_argument("scenario", nargs="?", help="scenario TOML file (default: the seed scenario)")
     bld.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
@@ -158,6 +166,27 @@ def cmd_export(args):
     return 0
 
 
+def cmd_sweep(args):
+    from .scenario import load_scenario
+    from .study import load_study
+    from .sweep import summary_figure, sweep
+    if args.workers < 1:
+        raise InputError(f"--workers: must be a positive integer, got {args.workers}")
+    scenario = load_scenario(args.scenario)
+    study = load_study(scenario)
+    out = Path(args.out) if args.out else Path("results") / f"{scenario.path.stem}_study"
+    rows, new = sweep(scenario, study, out, scheduler=args.scheduler, workers=args.workers, fmu_dir=args.fmu_dir,
+                      progress=not args.no_progress)
+    bad = [r for r in rows if r["status"] != "ok"]
+    print(f"wrote {out / 'study.parquet'}: {len(rows)} cases ({len(new)} run now, {len(rows) - len(new)} "
+          f"from an earlier run), {len(rows) - len(bad)} ok, {len(bad)} failed")
+    for r in bad[:5]:
+        print(f"  case {r['case']}: {r['status']}: {r['error']}", file=sys.stderr)
+    if not args.no_plots:
+        print(f"wrote {summary_figure(rows, study, out / 'summary.png')}")
+    return 1 if bad else 0
+
+
 def cmd_build(args):
     from .scenario import load_scenario, required_fmus
     scenario = load_scenario(args.scenario or default_scenario())
@@ -168,7 +197,8 @@ def cmd_build(args):
 
 def main(argv=None):
     args = _parser().parse_args(argv)
-    commands = {"run": cmd_run, "reference": cmd_reference, "export": cmd_export, "build": cmd_build}
+    commands = {"run": cmd_run, "reference": cmd_reference, "export": cmd_export, "build": cmd_build,
+                "sweep": cmd_sweep}
     try:
         return commands[args.command](args)
     except (InputError, SimulationError) as error:

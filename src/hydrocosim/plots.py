@@ -51,11 +51,67 @@ def pressures_figure(results, cylinder, path, working=1):
     return Path(path)
 
 
+def tracking_figure(results, pairs, path):
+    """Each controlled joint angle against its target: pairs of (angle column, target column)."""
+    fig, axes = plt.subplots(len(pairs), 1, figsize=(7, 1.9 + 1.6 * len(pairs)), sharex=True, squeeze=False)
+    for ax, (angle, target) in zip(axes[:, 0], pairs):
+        ax.plot(results.time, results[target], "--", color="k", lw=1.0, label=f"target {target}")
+        ax.plot(results.time, results[angle], color="tab:red", label=angle)
+        ax.set_ylabel("rad")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    axes[-1, 0].set_xlabel("t, s")
+    axes[0, 0].set_title("Closed-loop tracking of the joint targets")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def tip_path_figure(results, mechanism, path):
+    """The end-effector path: side view (x-z, or x-y for a chain in the vertical x-y plane) and top view."""
+    x, y, z = (np.asarray(results[f"{mechanism}.p_tip[{j}]"]) for j in (1, 2, 3))
+    spatial = np.ptp(z) > 1e-9 and np.ptp(y) > 1e-9
+    fig, axes = plt.subplots(1, 2 if spatial else 1, figsize=(10 if spatial else 6, 4.5), squeeze=False)
+    views = [(x, z, "x, m", "z, m", "side view"), (x, y, "x, m", "y, m", "top view")] if spatial else \
+        [(x, y if np.ptp(y) > np.ptp(z) else z, "x, m", "height, m", "path in the plane of the arm")]
+    for ax, (u, v, lu, lv, title) in zip(axes[0], views):
+        ax.plot(u, v, color="tab:blue")
+        ax.plot(u[:1], v[:1], "o", color="k", label="start")
+        ax.plot(u[-1:], v[-1:], "s", color="tab:red", label="end")
+        ax.set_xlabel(lu)
+        ax.set_ylabel(lv)
+        ax.set_title(f"Tool path, {title}")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
 def scenario_figures(results, scenario, out_dir, reference=None):
-    """Fig. 3 for each Mechanism instance and Fig. 4 for each HydraulicCylinder instance."""
+    """Fig. 3 for each Mechanism instance and Fig. 4 for each HydraulicCylinder instance; with joint
+    control, the tracking of the targets and the tool path."""
     out_dir = Path(out_dir)
     paths = []
     feeds = {c.dst: c.src for c in scenario.connections}
+    pairs = []
+    for inst in scenario.instances.values():
+        if inst.model != "JointPositionController":
+            continue
+        for k in range(1, inst.size + 1):
+            angle, target = feeds.get((inst.name, f"q[{k}]")), feeds.get((inst.name, f"q_ref[{k}]"))
+            if angle and target:
+                names = (f"{angle[0]}.{angle[1]}", f"{target[0]}.{target[1]}")
+                if all(n in results.names for n in names):
+                    pairs.append(names)
+    if pairs:
+        paths.append(tracking_figure(results, pairs, out_dir / "tracking.png"))
+        for inst in scenario.instances.values():
+            if inst.model == "Mechanism" and f"{inst.name}.p_tip[1]" in results.names:
+                paths.append(tip_path_figure(results, inst.name, out_dir / f"tool_path_{inst.name}.png"))
     for inst in scenario.instances.values():
         if inst.model == "Mechanism" and f"{inst.name}.q[1]" in results.names:
             paths.append(joint_angles_figure(results, inst.name, out_dir / f"fig3_joint_angles_{inst.name}.png",

@@ -19,7 +19,7 @@ SIMULATION_KEYS = {"stop_time", "step", "algorithm", "extrapolation", "order", "
                    "coupling", "coupling_tolerance", "max_iterations", "adaptive", "error_tolerance",
                    "min_step", "max_step", "energy_correction"}
 INSTANCE_KEYS = {"model", "fmu", "links", "channels", "parameters", "inputs", "description"}
-TOP_KEYS = {"description", "simulation", "instances", "connections", "record", "reference"}
+TOP_KEYS = {"description", "simulation", "instances", "connections", "record", "reference", "study"}
 REFERENCE_KEYS = {"rtol", "method"}
 
 

@@ -182,17 +182,20 @@ def propagation_levels(scenario):
 class Master:
     """Loads the scenario's FMUs, initializes them and steps them to the stop time."""
 
-    def __init__(self, scenario, fmu_dir=DEFAULT_FMU_DIR, logging_on=True):
+    def __init__(self, scenario, fmu_dir=DEFAULT_FMU_DIR, logging_on=True, archives=None):
         self.scenario = scenario
+        # archives given by the caller (unpacked FMUs reused across runs) stay open after the run
+        self.shared = dict(archives or {})
         self.archives, self.slaves = {}, {}
         self.log = []  # (status, message) of every FMU of the run
         self.levels = propagation_levels(scenario)
         try:
             for inst in scenario.instances.values():
                 path = inst.fmu_path or build_fmu(inst.model, inst.size, fmu_dir)
-                if path not in self.archives:
-                    self.archives[path] = FmuArchive(path)
-                self.slaves[inst.name] = Slave(self.archives[path], inst.name, logging_on, log=self.log)
+                archive = self.shared.get(path) or self.archives.get(path)
+                if archive is None:
+                    archive = self.archives[path] = FmuArchive(path)
+                self.slaves[inst.name] = Slave(archive, inst.name, logging_on, log=self.log)
         except BaseException:
             self.close()
             raise
@@ -443,9 +446,10 @@ class Master:
             archive.close()
 
 
-def co_simulate(scenario, fmu_dir=DEFAULT_FMU_DIR, progress=None):
-    """Run the scenario as a co-simulation; raise SimulationError with partial Results attached on failure."""
-    master = Master(scenario, fmu_dir)
+def co_simulate(scenario, fmu_dir=DEFAULT_FMU_DIR, progress=None, archives=None):
+    """Run the scenario as a co-simulation; raise SimulationError with partial Results attached on failure.
+    archives: {fmu path: fmi2.FmuArchive} already unpacked, reused and left open."""
+    master = Master(scenario, fmu_dir, archives=archives)
     try:
         results = master.run(progress)
     finally:
