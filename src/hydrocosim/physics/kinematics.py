@@ -10,6 +10,9 @@ from .linalg import cross, dot, matmul, matvec, norm, sub, transpose
 IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
+# hinges closer than this (m) are taken as coinciding: no force direction (and |r|^3 would underflow)
+MIN_HINGE_DISTANCE = 1e-9
+
 def rot_z(q):
     """R_z(q): rotation by q about Z."""
     c, s = math.cos(q), math.sin(q)
@@ -65,8 +68,8 @@ def transfer_function(q, a, L, b, c=IDENTITY):
     w = sub(a, L)
     r = sub(b, matvec(joint_transform(q, c), w))
     length = norm(r)
-    if length == 0.0:
-        raise ValueError("cylinder hinges coincide: |r_k| = 0")
+    if not length > MIN_HINGE_DISTANCE:
+        raise ValueError(f"cylinder hinges coincide: |r_k| < {MIN_HINGE_DISTANCE:g} m")
     return -dot(r, matvec(joint_transform_derivative(q, c), w)) / length
 
 
@@ -84,8 +87,8 @@ def transfer_function_derivative(q, a, L, b, c=IDENTITY):
     r1 = matvec(joint_transform_derivative(q, c), w)
     r2 = matvec(joint_transform_second_derivative(q, c), w)
     length = norm(r)
-    if length == 0.0:
-        raise ValueError("cylinder hinges coincide: |r_k| = 0")
+    if not length > MIN_HINGE_DISTANCE:
+        raise ValueError(f"cylinder hinges coincide: |r_k| < {MIN_HINGE_DISTANCE:g} m")
     rr1 = -dot(r, r1)
     return (dot(r1, r1) - dot(r, r2)) / length - rr1 * rr1 / length ** 3
 
@@ -95,8 +98,8 @@ def cylinder_kinematics(q, a, L, b, d, c=IDENTITY):
     w = sub(a, L)
     r = sub(b, matvec(joint_transform(q, c), w))
     length = norm(r)
-    if length == 0.0:
-        raise ValueError("cylinder hinges coincide: |r_k| = 0")
+    if not length > MIN_HINGE_DISTANCE:
+        raise ValueError(f"cylinder hinges coincide: |r_k| < {MIN_HINGE_DISTANCE:g} m")
     return length - d, -dot(r, matvec(joint_transform_derivative(q, c), w)) / length
 
 
