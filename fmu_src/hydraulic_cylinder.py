@@ -10,7 +10,8 @@ import math
 
 from pythonfmu import Fmi2Slave
 
-from hydrocosim_fmu_common import declare, fail, get_state, inputs_finite, set_state, to_xml_with_units, vector
+from hydrocosim_fmu_common import (declare, fail, get_state, inputs_finite, mark_terminated, set_state, step_refusal,
+                                    to_xml_with_units, vector)
 from hydrocosim_fmu_core.interfaces import CYLINDER_SWITCHES, cylinder_problems, cylinder_variables
 from hydrocosim_fmu_core.physics import chambers, fluid, rod, stiff
 from hydrocosim_fmu_core.physics import hydraulics as hyd
@@ -24,6 +25,7 @@ class HydraulicCylinder(Fmi2Slave):
     description = ("Valve-controlled hydraulic cylinder driving a revolute joint: chamber flow balance "
                    "(eqs. 4-5) and generalized force Q = N s' (eqs. 2, 3, 6), Bagautdinov et al. 2014")
     to_xml = to_xml_with_units
+    terminate = mark_terminated
     _get_fmu_state = get_state
     _set_fmu_state = set_state
     state_attributes = ("time", "initialized", "p1", "p2", "spool", "substeps", "last_step", "predicted", "written")
@@ -153,6 +155,9 @@ class HydraulicCylinder(Fmi2Slave):
         return abs(net(fh) - net(fl)) / (2.0 * dp)
 
     def do_step(self, current_time, step_size):
+        refusal = step_refusal(self, step_size)
+        if refusal:
+            return fail(self, current_time, refusal)
         v = self.v
         if self.problems:
             return fail(self, current_time, "; ".join(self.problems))

@@ -20,6 +20,7 @@ def declare(slave, variables):
     slave.dirty = True
     slave.initialized = False
     slave.written = {}  # inputs set since the last step
+    slave.input_names = [var.name for var in variables if var.causality == "input"]
     for var in variables:
         kind = Integer if var.type == "Integer" else Real
         kwargs = dict(causality=_CAUSALITY[var.causality], description=var.description)
@@ -31,7 +32,7 @@ def declare(slave, variables):
             kwargs["variability"] = (Fmi2Variability.fixed if var.causality == "parameter"
                                      else Fmi2Variability.continuous)
             kwargs["getter"] = _getter(slave, var.name)
-            kwargs["setter"] = _setter(slave, var.name)
+            kwargs["setter"] = _setter(slave, var.name, var.causality == "parameter")
         slave.register_variable(kind(var.name, **kwargs))
 
 
@@ -39,8 +40,12 @@ def _getter(slave, name):
     return lambda: slave.v[name]
 
 
-def _setter(slave, name):
+def _setter(slave, name, fixed):
     def set_value(value):
+        if fixed and slave.initialized:  # FMI 2.0: a fixed parameter cannot change after initialization
+            slave.log(f"{slave.instance_name}: parameter {name} is fixed after initialization; {value!r} is "
+                      f"ignored", Fmi2Status.error)
+            return
         slave.v[name] = value
         slave.written[name] = True
         slave.dirty = True
@@ -49,7 +54,8 @@ def _setter(slave, name):
 
 def _output_getter(slave, name):
     def get_value():
-        if slave.dirty:
+        # with a non-finite input the outputs keep their last values (never NaN); doStep refuses
+        if slave.dirty and all(math.isfinite(slave.v[n]) for n in slave.input_names):
             if not slave.initialized:  # initialization mode: state follows the parameters
                 slave.initial_state()
             slave.compute_outputs()
@@ -82,12 +88,32 @@ def vector(slave, prefix, n=3):
 
 def inputs_finite(slave):
     """Names of the inputs whose value is not finite."""
-    return [var.name for var in slave.specs if var.causality == "input" and not math.isfinite(slave.v[var.name])]
+    return [name for name in slave.input_names if not math.isfinite(slave.v[name])]
+
+
+def step_refusal(slave, step_size):
+    """Why a doStep cannot be taken now (the instance's state, the step size), or None."""
+    if not slave.initialized:
+        return "doStep before initialization (fmi2ExitInitializationMode has not been called)"
+    if getattr(slave, "terminated", False):
+        return "doStep after fmi2Terminate"
+    if not (math.isfinite(step_size) and step_size > 0.0):
+        return f"the communication step {step_size!r} is not a positive finite number"
+    return None
+
+
+def mark_terminated(slave):
+    """fmi2Terminate: no more steps."""
+    slave.terminated = True
 
 
 def fail(slave, time, cause):
-    """Log an error naming instance, time and cause; the step is refused (fmi2Discard)."""
-    slave.log(f"{slave.instance_name}: t = {time:.9g} s: {cause}", Fmi2Status.error)
+    """Log an error naming instance, time and cause; the step is refused (fmi2Discard).
+
+    Before initialization nothing is logged: pythonfmu connects an instance's logger only then, and a
+    message would go to the logger of an earlier, possibly freed, instance."""
+    if slave.initialized:
+        slave.log(f"{slave.instance_name}: t = {time:.9g} s: {cause}", Fmi2Status.error)
     return False
 
 

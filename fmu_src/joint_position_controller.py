@@ -6,7 +6,7 @@ see hydrocosim.build).
 """
 from pythonfmu import Fmi2Slave
 
-from hydrocosim_fmu_common import declare, fail, get_state, inputs_finite, set_state, to_xml_with_units
+from hydrocosim_fmu_common import (declare, fail, get_state, inputs_finite, mark_terminated, set_state, step_refusal, to_xml_with_units)
 from hydrocosim_fmu_core.interfaces import joint_controller_variables
 from hydrocosim_fmu_core.physics.control import clamp, integrate_error, pid_demand
 
@@ -16,6 +16,7 @@ class JointPositionController(Fmi2Slave):
     description = ("Joint position controller: u_k = clamp(sign_k (Kp e + Ki I + Kd (qd_ref - qd) + Kff qd_ref), "
                    "u_max), e = q_ref - q, conditional integration of e against windup")
     to_xml = to_xml_with_units
+    terminate = mark_terminated
     _get_fmu_state = get_state
     _set_fmu_state = set_state
     state_attributes = ("time", "initialized", "integral")
@@ -57,6 +58,9 @@ class JointPositionController(Fmi2Slave):
             self.v[f"I[{k}]"] = self.integral[k - 1]
 
     def do_step(self, current_time, step_size):
+        refusal = step_refusal(self, step_size)
+        if refusal:
+            return fail(self, current_time, refusal)
         bad = inputs_finite(self)
         if bad:
             return fail(self, current_time, f"input {', '.join(bad)} is not finite")

@@ -4,7 +4,7 @@ The number of channels is fixed when the FMU is built (subclass JointTrajectoryN
 """
 from pythonfmu import Fmi2Slave
 
-from hydrocosim_fmu_common import declare, fail, get_state, set_state, to_xml_with_units
+from hydrocosim_fmu_common import (declare, fail, get_state, mark_terminated, set_state, step_refusal, to_xml_with_units)
 from hydrocosim_fmu_core.interfaces import TABLE_SIZE, joint_trajectory_variables, table_time_problems
 from hydrocosim_fmu_core.physics.control import trajectory
 
@@ -14,6 +14,7 @@ class JointTrajectory(Fmi2Slave):
     description = ("Joint trajectory: q_ref_k(t) through a time table, piecewise linear or smoothstep "
                    "(zero slope at the points), and qd_ref_k = dq_ref_k/dt")
     to_xml = to_xml_with_units
+    terminate = mark_terminated
     _get_fmu_state = get_state
     _set_fmu_state = set_state
     state_attributes = ("time", "initialized")
@@ -55,6 +56,9 @@ class JointTrajectory(Fmi2Slave):
             v[f"q_ref[{k}]"], v[f"qd_ref[{k}]"] = trajectory(t, times, values, v["interpolation"])
 
     def do_step(self, current_time, step_size):
+        refusal = step_refusal(self, step_size)
+        if refusal:
+            return fail(self, current_time, refusal)
         bad = self.problems()
         if bad:
             return fail(self, current_time, "; ".join(bad))

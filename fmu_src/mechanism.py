@@ -7,7 +7,8 @@ import math
 
 from pythonfmu import Fmi2Slave
 
-from hydrocosim_fmu_common import declare, fail, get_state, inputs_finite, set_state, to_xml_with_units, vector
+from hydrocosim_fmu_common import (declare, fail, get_state, inputs_finite, mark_terminated, set_state, step_refusal,
+                                    to_xml_with_units, vector)
 from hydrocosim_fmu_core.interfaces import mechanism_variables
 from hydrocosim_fmu_core.physics import dynamics as dyn
 from hydrocosim_fmu_core.physics.integrators import integrate_dopri
@@ -19,6 +20,7 @@ class Mechanism(Fmi2Slave):
     description = ("Serial chain of rigid links on revolute joints driven by generalized forces: "
                    "M(q) q'' + h(q, q') = Q (eq. 7) by recursive Newton-Euler and composite rigid bodies")
     to_xml = to_xml_with_units
+    terminate = mark_terminated
     _get_fmu_state = get_state
     _set_fmu_state = set_state
     state_attributes = ("time", "initialized", "y", "substep")
@@ -85,6 +87,9 @@ class Mechanism(Fmi2Slave):
         v["E_kin"] = dyn.kinetic_energy(self.chain, q, qd)
 
     def do_step(self, current_time, step_size):
+        refusal = step_refusal(self, step_size)
+        if refusal:
+            return fail(self, current_time, refusal)
         n = self.n_links
         bad = inputs_finite(self)
         if bad:

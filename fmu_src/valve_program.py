@@ -4,7 +4,7 @@ The number of channels is fixed when the FMU is built (subclass ValveProgramN, s
 """
 from pythonfmu import Fmi2Slave
 
-from hydrocosim_fmu_common import declare, fail, get_state, set_state, to_xml_with_units
+from hydrocosim_fmu_common import (declare, fail, get_state, mark_terminated, set_state, step_refusal, to_xml_with_units)
 from hydrocosim_fmu_core.interfaces import TABLE, TABLE_SIZE, valve_program_problems, valve_program_variables
 from hydrocosim_fmu_core.physics.programs import table_program, triangular_program
 
@@ -13,6 +13,7 @@ class ValveProgram(Fmi2Slave):
     author = "hydrocosim"
     description = "Valve opening program: u_k(t) = sign_k u(t), triangular (paper) or piecewise-linear table"
     to_xml = to_xml_with_units
+    terminate = mark_terminated
     _get_fmu_state = get_state
     _set_fmu_state = set_state
     state_attributes = ("time", "initialized")
@@ -59,6 +60,9 @@ class ValveProgram(Fmi2Slave):
                 v[f"u[{k}]"] = v[f"sign[{k}]"] * u
 
     def do_step(self, current_time, step_size):
+        refusal = step_refusal(self, step_size)
+        if refusal:
+            return fail(self, current_time, refusal)
         bad = self.problems()
         if bad:
             return fail(self, current_time, "; ".join(bad))
