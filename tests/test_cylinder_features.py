@@ -337,3 +337,19 @@ def test_inconsistent_feature_parameters_are_refused(tmp_path, capsys, par, key)
     assert code == 2 and key in err and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_dead_volume_floors_the_chamber_volumes(cylinder):
+    """A small rod chamber (V2 = 1e-5 m3) held at q = 3 rad, where V2 - F2 s < 0: without a dead volume the
+    step is refused, with V_dead the chamber keeps V_dead and the steps go on with finite pressures."""
+    from hydrocosim.physics import chambers
+    small = {"V2": 1e-5}
+    with Single(cylinder, parameters=small, inputs=dict(HELD, q=3.0)) as cyl:
+        s = cyl.get("s")
+        assert SPEC["V1"] + SPEC["F1"] * s > 0 and 1e-5 - SPEC["F2"] * s < 0
+        with pytest.raises(Exception):
+            cyl.step(1e-3)
+    par = dict(SPEC, V2=1e-5, V_dead=2e-6)
+    assert chambers.volumes(s, par)[1] == 2e-6 and chambers.volumes(0.0, par) == (SPEC["V1"], 1e-5)
+    out = run_held(cylinder, dict(small, V_dead=2e-6, tolerance=1e-8), {"q": 3.0}, 1e-3, 3, ["vol2", "p2"])
+    assert out[-1, 0] == 2e-6 and np.all(np.isfinite(out))
