@@ -127,6 +127,9 @@ def cmd_run(args):
     except SimulationError as error:
         close()
         partial = error.args[1].write_csv(out / "results.csv") if len(error.args) > 1 else None
+        if len(error.args) > 1 and error.args[1].stats.get("interrupted"):
+            print(f"hydrocosim: {error.args[0]}; results up to then in {partial}", file=sys.stderr)
+            return 130
         where = f"; results up to the failure in {partial}" if partial else ""
         raise SimulationError(f"{scenario.path}: {error.args[0]}{where}") from None
     close()

@@ -8,6 +8,8 @@ at the mean, over that step, of the polynomial (order 0, 1 or 2) through the lat
 source: past communication points (Jacobi, and Gauss-Seidel sources not yet stepped), or the new
 value at the end of the step (Gauss-Seidel sources already stepped).
 """
+import signal
+import threading
 import time
 from functools import lru_cache
 
@@ -373,8 +375,16 @@ class Master:
         error = None
         held = np.zeros(n_conn)
         stop = t_end - 1e-12 * max(1.0, abs(t_end))
+        # Ctrl-C is taken between steps: raised inside an FMU's Python code it would be a fatal FMU error
+        interrupted = []
+        previous = None
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
         try:
             while t < stop:
+                if interrupted:
+                    error = f"interrupted at t = {t:.9g} s"
+                    break
                 if controller:
                     t_next = t_end if t + 1.000001 * h >= t_end else t + h
                 else:  # fixed step: the grid t0 + n h, as the reference's, free of accumulated round-off
@@ -429,13 +439,17 @@ class Master:
             errors = [m for s_, m in self.log if s_ != "OK"]
             detail = errors[-1] if errors else f"{type(exc).__name__}: {exc}"
             error = f"step at t = {t:.9g} s failed: {detail}"
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
         wall = time.perf_counter() - wall0
         fmu_time = sum(s.fmu_time for s in self.slaves.values())
         stats = {"steps": len(times) - 1, "step": st.step, "algorithm": st.algorithm,
                  "extrapolation": st.extrapolation, "propagation": st.propagation,
                  "iterations": iterations, "unconverged_steps": self.unconverged, "rejected_steps": rejected,
                  "energy_residual": energy_residual,
-                 "wall_time": wall, "fmu_time": fmu_time, "master_time": wall - fmu_time, "error": error}
+                 "wall_time": wall, "fmu_time": fmu_time, "master_time": wall - fmu_time, "error": error,
+                 "interrupted": bool(interrupted)}
         return Results(np.array(times), [f"{i}.{v}" for i, v in sc.record], np.array(rows), stats,
                        complete=error is None)
 
