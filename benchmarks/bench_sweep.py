@@ -8,18 +8,15 @@ Prints a Markdown table: cases per minute, the ratio, per-case cost and the cost
 import argparse
 import os
 import platform
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
 
-from hydrocosim.build import build_fmu  # noqa: E402
-from hydrocosim.scenario import load_scenario  # noqa: E402
-from hydrocosim.study import load_study  # noqa: E402
-from hydrocosim.sweep import connect, fmu_bundle, run_case, sweep  # noqa: E402
+from hydrocosim.scenario import load_scenario
+from hydrocosim.study import load_study
+from hydrocosim.sweep import connect, fmu_bundle, run_case, sweep
 
 
 def noop(x):
@@ -33,9 +30,7 @@ def main():
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        fmus = tmp / "fmus"
-        for model, size in (("HydraulicCylinder", None), ("Mechanism", 3), ("ValveProgram", 3)):
-            build_fmu(model, size, fmus)
+        fmus = tmp / "fmus"  # fmu_bundle builds what the scenario needs
         values = ", ".join(f"{0.6e-6 + 0.8e-6 * i / max(args.cases - 1, 1):.6g}" for i in range(args.cases))
         text = (ROOT / "scenarios" / "seed_three_link.toml").read_text().replace(
             "stop_time = 4.0", f"stop_time = {args.stop}")

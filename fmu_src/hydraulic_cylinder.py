@@ -10,8 +10,8 @@ import math
 
 from pythonfmu import Fmi2Slave
 
-from hydrocosim_fmu_common import (declare, fail, get_state, inputs_finite, mark_terminated, set_state, step_refusal,
-                                    to_xml_with_units, vector)
+from hydrocosim_fmu_common import (check_parameters, declare, fail, get_state, inputs_finite, mark_terminated,
+                                    set_state, step_refusal, to_xml_with_units, vector)
 from hydrocosim_fmu_core.interfaces import CYLINDER_SWITCHES, cylinder_problems, cylinder_variables
 from hydrocosim_fmu_core.physics import chambers, fluid, rod, stiff
 from hydrocosim_fmu_core.physics import hydraulics as hyd
@@ -28,14 +28,14 @@ class HydraulicCylinder(Fmi2Slave):
     terminate = mark_terminated
     _get_fmu_state = get_state
     _set_fmu_state = set_state
-    state_attributes = ("time", "initialized", "p1", "p2", "spool", "substeps", "last_step", "predicted", "written")
+    state_attributes = ("time", "initialized", "p1", "p2", "spool", "substeps", "last_step", "predicted", "written",
+                        "problems")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         declare(self, cylinder_variables())
         self.p1 = self.p2 = None
         self.spool = []  # spool states (opening, its rate) with spool dynamics
-        self.problems = []
         self.substeps = [None, None]  # last accepted substep of each chamber's integrator
         self.last_step = 0.0
         self.predicted = None  # [vol1, vol2, q, qd] at the step end as the joint model predicted them
@@ -47,9 +47,7 @@ class HydraulicCylinder(Fmi2Slave):
     def exit_initialization_mode(self):
         self.initial_state()
         self.initialized = True
-        self.problems = [f"parameter {name} must be {allowed}" for name, allowed in cylinder_problems(self.v)]
-        if self.problems:  # logged now; every step is refused (pythonfmu ignores this method's result)
-            fail(self, self.time, "; ".join(self.problems))
+        check_parameters(self, cylinder_problems)
 
     def derive(self):
         """What follows from the parameters: the geometry and which effects beyond the paper are on."""
@@ -159,8 +157,6 @@ class HydraulicCylinder(Fmi2Slave):
         if refusal:
             return fail(self, current_time, refusal)
         v = self.v
-        if self.problems:
-            return fail(self, current_time, "; ".join(self.problems))
         bad = inputs_finite(self)
         if bad:
             return fail(self, current_time, f"input {', '.join(bad)} is not finite")

@@ -91,12 +91,23 @@ def inputs_finite(slave):
     return [name for name in slave.input_names if not math.isfinite(slave.v[name])]
 
 
+def check_parameters(slave, check):
+    """At exit from initialization: the parameters' inconsistencies by the model's check (interfaces.MODELS),
+    kept as phrases and logged; while there are any, every step is refused (pythonfmu ignores the result
+    of exit_initialization_mode) and the outputs keep their values."""
+    slave.problems = [f"parameter {name} must be {allowed}" for name, allowed in check(slave.v)]
+    if slave.problems:
+        fail(slave, slave.time, "; ".join(slave.problems))
+
+
 def step_refusal(slave, step_size):
-    """Why a doStep cannot be taken now (the instance's state, the step size), or None."""
+    """Why a doStep cannot be taken now (the instance's state, its parameters, the step size), or None."""
     if not slave.initialized:
         return "doStep before initialization (fmi2ExitInitializationMode has not been called)"
     if getattr(slave, "terminated", False):
         return "doStep after fmi2Terminate"
+    if getattr(slave, "problems", None):
+        return "; ".join(slave.problems)
     if not (math.isfinite(step_size) and step_size > 0.0):
         return f"the communication step {step_size!r} is not a positive finite number"
     return None

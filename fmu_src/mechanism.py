@@ -76,10 +76,10 @@ class Mechanism(Fmi2Slave):
     def compute_outputs(self):
         n, v = self.n_links, self.v
         q, qd = self.y[:n], self.y[n:]
-        qdd = dyn.forward_dynamics(self.chain, q, qd, self.torques(), self.gravity)
+        qdd, compliance = dyn.forward_dynamics_and_compliance(self.chain, q, qd, self.torques(), self.gravity)
         for k in range(n):
             v[f"q[{k + 1}]"], v[f"qd[{k + 1}]"], v[f"qdd[{k + 1}]"] = q[k], qd[k], qdd[k]
-        for k, c in enumerate(dyn.joint_compliance(self.chain, q)):
+        for k, c in enumerate(compliance):
             v[f"Minv[{k + 1}]"], v[f"qdd_free[{k + 1}]"] = c, qdd[k] - c * v[f"Q[{k + 1}]"]
         position, rotation = dyn.tip_pose(self.chain, q)
         for j, (x, angle) in enumerate(zip(position, matrix_rpy(rotation))):

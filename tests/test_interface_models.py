@@ -8,6 +8,7 @@ from scipy.integrate import quad, solve_ivp
 
 from conftest import IMPEDANCE, SEED
 from fmu_helpers import Single
+from mujoco_chain import SPATIAL, random_chain
 from hydrocosim.build import build_fmu
 from hydrocosim.errors import SimulationError
 from hydrocosim.interfaces import cylinder_variables
@@ -34,21 +35,10 @@ def test_relaxation_weights_carry_the_maxwell_impulse(x):
     assert 0.0 < w <= 1.0 and a >= 0.0
 
 
-def random_chain(rng, n):
-    axes = [kin.rpy_matrix(tuple(rng.uniform(-1, 1, 3))) for _ in range(n)]
-    inertias = []
-    for _ in range(n):
-        a = rng.uniform(-0.2, 0.2, (3, 3))
-        inertias.append(tuple(map(tuple, a @ a.T + 0.05 * np.eye(3))))
-    return dyn.Chain(offsets=[tuple(rng.uniform(-0.5, 0.8, 3)) for _ in range(n)],
-                     masses=list(rng.uniform(1, 8, n)), coms=[tuple(rng.uniform(-0.3, 0.5, 3)) for _ in range(n)],
-                     inertias=inertias, axes=axes, tip=(0.5, 0.0, 0.0))
-
-
 @pytest.mark.parametrize("n", [1, 3, 6])
 def test_joint_compliance_is_the_inverse_mass_matrix_diagonal(n):
     rng = np.random.default_rng(n)
-    chain = random_chain(rng, n)
+    chain, _ = random_chain(rng, n, SPATIAL)
     q = list(rng.uniform(-2, 2, n))
     expected = np.diag(np.linalg.inv(np.array(dyn.mass_matrix(chain, q))))
     assert np.allclose(dyn.joint_compliance(chain, q), expected, rtol=1e-12, atol=0.0)

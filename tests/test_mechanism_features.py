@@ -5,20 +5,16 @@ import numpy as np
 import pytest
 
 from fmu_helpers import Single
+from mujoco_chain import SPATIAL, random_chain
 from hydrocosim.build import build_fmu
 from hydrocosim.physics import dynamics as dyn
 from hydrocosim.physics import kinematics as kin
 
 
 def spatial_chain(rng, n):
-    axes = [kin.rpy_matrix(tuple(rng.uniform(-1.2, 1.2, 3))) for _ in range(n)]
-    inertias = []
-    for _ in range(n):
-        a = rng.uniform(-0.2, 0.2, (3, 3))
-        inertias.append(tuple(map(tuple, a @ a.T + 0.05 * np.eye(3))))
-    return dyn.Chain(offsets=[tuple(rng.uniform(-0.5, 0.9, 3)) for _ in range(n)], masses=list(rng.uniform(1, 8, n)),
-                     coms=[tuple(rng.uniform(-0.3, 0.5, 3)) for _ in range(n)], inertias=inertias, axes=axes,
-                     tip=tuple(rng.uniform(-0.3, 1.0, 3)))
+    """A random spatial chain (tests/mujoco_chain.py) with a random tool point."""
+    c, _ = random_chain(rng, n, SPATIAL)
+    return dyn.Chain(c.offsets, c.masses, c.coms, c.inertias, c.axes, tip=tuple(rng.uniform(-0.3, 1.0, 3)))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

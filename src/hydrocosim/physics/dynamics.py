@@ -5,8 +5,8 @@ algorithm (Luh-Walker-Paul, paper ref. 4), M by the composite-rigid-body algorit
 method 3, paper ref. 5). Every vector of link k is in frame k; joint k turns about Z_k.
 """
 from .kinematics import IDENTITY, joint_rotation
-from .linalg import (add, cholesky_solve, cross, dot, madd, matvec, point_mass_inertia,
-                     rotate_inertia, scale, sub, tmatvec)
+from .linalg import (add, cholesky_factor, cholesky_solve, cholesky_substitute, cross, dot, madd, matvec,
+                     point_mass_inertia, rotate_inertia, scale, sub, tmatvec)
 
 Z = (0.0, 0.0, 1.0)
 ZERO = (0.0, 0.0, 0.0)
@@ -115,11 +115,23 @@ def forward_dynamics(chain, q, qd, tau, gravity=ZERO):
     return cholesky_solve(mass_matrix(chain, q, rots), [tau[k] - h[k] for k in range(chain.n)])
 
 
+def compliance_of(low):
+    """diag M^-1 from the Cholesky factor of M: dq_k''/dQ_k, how fast joint k answers its own force."""
+    n = len(low)
+    return [cholesky_substitute(low, [1.0 if i == k else 0.0 for i in range(n)])[k] for k in range(n)]
+
+
 def joint_compliance(chain, q):
-    """diag M(q)^-1: dq_k''/dQ_k, how fast joint k answers its own generalized force (eq. 7)."""
-    m = mass_matrix(chain, q)
-    n = chain.n
-    return [cholesky_solve(m, [1.0 if i == k else 0.0 for i in range(n)])[k] for k in range(n)]
+    """diag M(q)^-1 (eq. 7)."""
+    return compliance_of(cholesky_factor(mass_matrix(chain, q)))
+
+
+def forward_dynamics_and_compliance(chain, q, qd, tau, gravity=ZERO):
+    """(q'', diag M^-1): forward_dynamics and joint_compliance sharing one mass matrix and its factor."""
+    rots = rotations(chain, q)
+    h = bias_forces(chain, q, qd, gravity, rots)
+    low = cholesky_factor(mass_matrix(chain, q, rots))
+    return cholesky_substitute(low, [tau[k] - h[k] for k in range(chain.n)]), compliance_of(low)
 
 
 def link_velocities(chain, q, qd):

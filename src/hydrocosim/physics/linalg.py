@@ -75,9 +75,9 @@ def point_mass_inertia(m, c):
     )
 
 
-def cholesky_solve(a, b):
-    """Solve a x = b for a symmetric positive definite n x n matrix a (list of rows)."""
-    n = len(b)
+def cholesky_factor(a):
+    """The lower-triangular L with a = L L^T, for a symmetric positive definite matrix a (list of rows)."""
+    n = len(a)
     low = [[0.0] * n for _ in range(n)]
     for i in range(n):
         for j in range(i + 1):
@@ -88,6 +88,12 @@ def cholesky_solve(a, b):
                 low[i][i] = math.sqrt(s)
             else:
                 low[i][j] = s / low[j][j]
+    return low
+
+
+def cholesky_substitute(low, b):
+    """Solve L L^T x = b by forward and back substitution with a cholesky_factor L."""
+    n = len(b)
     y = [0.0] * n
     for i in range(n):
         y[i] = (b[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
@@ -95,3 +101,8 @@ def cholesky_solve(a, b):
     for i in reversed(range(n)):
         x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
     return x
+
+
+def cholesky_solve(a, b):
+    """Solve a x = b for a symmetric positive definite n x n matrix a (list of rows)."""
+    return cholesky_substitute(cholesky_factor(a), b)
