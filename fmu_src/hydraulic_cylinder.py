@@ -8,10 +8,7 @@ across a step, for a Mechanism that models its actuators across a step (inputs K
 """
 import math
 
-from pythonfmu import Fmi2Slave
-
-from hydrocosim_fmu_common import (check_parameters, declare, fail, get_state, inputs_finite, mark_terminated,
-                                    set_state, step_refusal, to_xml_with_units, vector)
+from hydrocosim_fmu_common import Slave, check_parameters, declare, fail, inputs_finite, step_refusal, vector
 from hydrocosim_fmu_core.interfaces import CYLINDER_SWITCHES, cylinder_problems, cylinder_variables
 from hydrocosim_fmu_core.physics import chambers, fluid, rod, stiff
 from hydrocosim_fmu_core.physics import hydraulics as hyd
@@ -20,14 +17,10 @@ from hydrocosim_fmu_core.physics import kinematics as kin
 ROD_SWITCHES = ("end_stops", "b_visc", "F_coulomb", "F_static")
 
 
-class HydraulicCylinder(Fmi2Slave):
+class HydraulicCylinder(Slave):
     author = "hydrocosim"
     description = ("Valve-controlled hydraulic cylinder driving a revolute joint: chamber flow balance "
                    "(eqs. 4-5) and generalized force Q = N s' (eqs. 2, 3, 6), Bagautdinov et al. 2014")
-    to_xml = to_xml_with_units
-    terminate = mark_terminated
-    _get_fmu_state = get_state
-    _set_fmu_state = set_state
     state_attributes = ("time", "initialized", "p1", "p2", "spool", "substeps", "last_step", "predicted", "written",
                         "problems")
 
@@ -41,12 +34,9 @@ class HydraulicCylinder(Fmi2Slave):
         self.predicted = None  # [vol1, vol2, q, qd] at the step end as the joint model predicted them
         self.time = 0.0
 
-    def setup_experiment(self, start_time, *args):
-        self.time = start_time
-
-    def exit_initialization_mode(self):
+    def start(self):
+        """fmi2ExitInitializationMode: the state from the parameters."""
         self.initial_state()
-        self.initialized = True
         check_parameters(self, cylinder_problems)
 
     def derive(self):

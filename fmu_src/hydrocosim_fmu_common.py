@@ -1,16 +1,28 @@
-"""What every hydrocosim FMU shares: variables declared from hydrocosim.interfaces, lazy
-outputs (recomputed when an input or the state changed), units in modelDescription.xml."""
+"""What every hydrocosim FMU shares: the Slave base class (value references checked, FMU state,
+terminate), variables declared from hydrocosim.interfaces, lazy outputs (recomputed when an input or
+the state changed), units in modelDescription.xml."""
 import copy
 import math
+import sys
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
 from hydrocosim_fmu_core.interfaces import UNITS
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
               "output": Fmi2Causality.output}
+
+
+def instantiate(model_class, kwargs):
+    """An instance of model_class for pythonfmu's entry script; drops the copies of the resources folder
+    that every earlier fmi2Instantiate put on sys.path (pythonfmu inserts it each time)."""
+    resources = kwargs.get("resources")
+    if resources in sys.path:
+        first = sys.path.index(resources)
+        sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != resources]
+    return model_class(**kwargs)
 
 
 def declare(slave, variables):
@@ -119,12 +131,9 @@ def mark_terminated(slave):
 
 
 def fail(slave, time, cause):
-    """Log an error naming instance, time and cause; the step is refused (fmi2Discard).
-
-    Before initialization nothing is logged: pythonfmu connects an instance's logger only then, and a
-    message would go to the logger of an earlier, possibly freed, instance."""
-    if slave.initialized:
-        slave.log(f"{slave.instance_name}: t = {time:.9g} s: {cause}", Fmi2Status.error)
+    """Log an error naming instance, time and cause and refuse the call: the FMU's status layer
+    (fmi2_functions.c) returns fmi2Error for it; pythonfmu alone would say fmi2Discard for a step."""
+    slave.log(f"{slave.instance_name}: t = {time:.9g} s: {cause}", Fmi2Status.error)
     return False
 
 
@@ -152,3 +161,85 @@ def to_xml_with_units(slave, model_options=None):
             node.set("dependencies", " ".join(str(index[d]) for d in var.depends))
             SubElement(initial, "Unknown", {"index": node.get("index")})
     return root
+
+
+_ZERO = {Real: 0.0, Integer: 0, Boolean: False, String: ""}
+
+
+class Slave(Fmi2Slave):
+    """What every hydrocosim model shares: the FMI 2.0 call sequence (a model defines start(), its
+    state from the parameters at fmi2ExitInitializationMode) and checked value references. A call out
+    of sequence, an unknown value reference, one of another type, or an output set is refused
+    (fmi2Error); in pythonfmu a wrong value reference would be a Python exception, fmi2Fatal, and the
+    instance destroyed."""
+    to_xml = to_xml_with_units
+    terminate = mark_terminated
+    _get_fmu_state = get_state
+    _set_fmu_state = set_state
+
+    def _out_of_sequence(self, call):
+        if self.initialized or getattr(self, "terminated", False):
+            return fail(self, self.time, f"{call} after initialization (fmi2Reset returns to before it)")
+        return None
+
+    def setup_experiment(self, start_time, *args):
+        if self._out_of_sequence("fmi2SetupExperiment") is None:
+            self.time = start_time
+            self.dirty = True
+
+    def enter_initialization_mode(self):
+        self._out_of_sequence("fmi2EnterInitializationMode")
+
+    def exit_initialization_mode(self):
+        if self._out_of_sequence("fmi2ExitInitializationMode") is None:
+            self.start()
+            self.initialized = True
+
+    def _refusal(self, vrs, kind, setting):
+        for vr in vrs:
+            var = self.vars.get(vr)
+            if var is None:
+                return f"value reference {vr} is not a variable of this FMU (0 to {len(self.vars) - 1})"
+            if not isinstance(var, kind):
+                return f"value reference {vr} ({var.name}) is of type {type(var).__name__}, not {kind.__name__}"
+            if setting and var.setter is None:
+                return f"value reference {vr} ({var.name}) is an output and cannot be set"
+        return None
+
+    def _get(self, vrs, kind, get):
+        refusal = self._refusal(vrs, kind, setting=False)
+        if refusal:
+            fail(self, self.time, refusal)
+            return [_ZERO[kind]] * len(vrs)
+        return get(self, vrs)
+
+    def _set(self, vrs, values, kind, set_values):
+        refusal = self._refusal(vrs, kind, setting=True)
+        if refusal:
+            fail(self, self.time, f"{refusal}; nothing set")
+        else:
+            set_values(self, vrs, values)
+
+    def get_real(self, vrs):
+        return self._get(vrs, Real, Fmi2Slave.get_real)
+
+    def get_integer(self, vrs):
+        return self._get(vrs, Integer, Fmi2Slave.get_integer)
+
+    def get_boolean(self, vrs):
+        return self._get(vrs, Boolean, Fmi2Slave.get_boolean)
+
+    def get_string(self, vrs):
+        return self._get(vrs, String, Fmi2Slave.get_string)
+
+    def set_real(self, vrs, values):
+        self._set(vrs, values, Real, Fmi2Slave.set_real)
+
+    def set_integer(self, vrs, values):
+        self._set(vrs, values, Integer, Fmi2Slave.set_integer)
+
+    def set_boolean(self, vrs, values):
+        self._set(vrs, values, Boolean, Fmi2Slave.set_boolean)
+
+    def set_string(self, vrs, values):
+        self._set(vrs, values, String, Fmi2Slave.set_string)

@@ -4,21 +4,15 @@ u[k] is a direct feedthrough of q_ref[k], qd_ref[k], q[k], qd[k]; the integrals 
 FMU's state. The number of channels is fixed when the FMU is built (subclass JointPositionControllerN,
 see hydrocosim.build).
 """
-from pythonfmu import Fmi2Slave
-
-from hydrocosim_fmu_common import (declare, fail, get_state, inputs_finite, mark_terminated, set_state, step_refusal, to_xml_with_units)
+from hydrocosim_fmu_common import Slave, declare, fail, inputs_finite, step_refusal
 from hydrocosim_fmu_core.interfaces import joint_controller_variables
 from hydrocosim_fmu_core.physics.control import clamp, integrate_error, pid_demand
 
 
-class JointPositionController(Fmi2Slave):
+class JointPositionController(Slave):
     author = "hydrocosim"
     description = ("Joint position controller: u_k = clamp(sign_k (Kp e + Ki I + Kd (qd_ref - qd) + Kff qd_ref), "
                    "u_max), e = q_ref - q, conditional integration of e against windup")
-    to_xml = to_xml_with_units
-    terminate = mark_terminated
-    _get_fmu_state = get_state
-    _set_fmu_state = set_state
     state_attributes = ("time", "initialized", "integral")
     n_channels = 3
 
@@ -28,9 +22,6 @@ class JointPositionController(Fmi2Slave):
         self.integral = None  # I[k] of every channel
         self.time = 0.0
 
-    def setup_experiment(self, start_time, *args):
-        self.time = start_time
-
     def derive(self):
         pass
 
@@ -38,9 +29,9 @@ class JointPositionController(Fmi2Slave):
         self.integral = [float(self.v[f"I0[{k}]"]) for k in range(1, self.n_channels + 1)]
         self.dirty = True
 
-    def exit_initialization_mode(self):
+    def start(self):
+        """fmi2ExitInitializationMode: the state from the parameters."""
         self.initial_state()
-        self.initialized = True
 
     def demand(self, k):
         """(e, unsaturated v) of channel k from the inputs and the integrator state."""

@@ -2,22 +2,15 @@
 
 The number of channels is fixed when the FMU is built (subclass JointTrajectoryN, see hydrocosim.build).
 """
-from pythonfmu import Fmi2Slave
-
-from hydrocosim_fmu_common import (check_parameters, declare, fail, get_state, mark_terminated, set_state,
-                                    step_refusal, to_xml_with_units)
+from hydrocosim_fmu_common import Slave, check_parameters, declare, fail, step_refusal
 from hydrocosim_fmu_core.interfaces import TABLE_SIZE, joint_trajectory_variables, table_time_problems
 from hydrocosim_fmu_core.physics.control import trajectory
 
 
-class JointTrajectory(Fmi2Slave):
+class JointTrajectory(Slave):
     author = "hydrocosim"
     description = ("Joint trajectory: q_ref_k(t) through a time table, piecewise linear or smoothstep "
                    "(zero slope at the points), and qd_ref_k = dq_ref_k/dt")
-    to_xml = to_xml_with_units
-    terminate = mark_terminated
-    _get_fmu_state = get_state
-    _set_fmu_state = set_state
     state_attributes = ("time", "initialized", "problems")
     n_channels = 3
 
@@ -26,10 +19,6 @@ class JointTrajectory(Fmi2Slave):
         declare(self, joint_trajectory_variables(self.n_channels, TABLE_SIZE))
         self.time = 0.0
         self.problems, self.table = [], None
-
-    def setup_experiment(self, start_time, *args):
-        self.time = start_time
-        self.dirty = True
 
     def derive(self):
         """What follows from the parameters: the table's times and each channel's targets."""
@@ -40,8 +29,8 @@ class JointTrajectory(Fmi2Slave):
     def initial_state(self):
         self.derive()
 
-    def exit_initialization_mode(self):
-        self.initialized = True
+    def start(self):
+        """fmi2ExitInitializationMode: the state from the parameters."""
         check_parameters(self, table_time_problems)
         self.derive()
 

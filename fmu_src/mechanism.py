@@ -5,24 +5,17 @@ with n_links = N (see hydrocosim.build).
 """
 import math
 
-from pythonfmu import Fmi2Slave
-
-from hydrocosim_fmu_common import (declare, fail, get_state, inputs_finite, mark_terminated, set_state, step_refusal,
-                                    to_xml_with_units, vector)
+from hydrocosim_fmu_common import Slave, declare, fail, inputs_finite, step_refusal, vector
 from hydrocosim_fmu_core.interfaces import mechanism_variables
 from hydrocosim_fmu_core.physics import dynamics as dyn
 from hydrocosim_fmu_core.physics.integrators import integrate_dopri
 from hydrocosim_fmu_core.physics.kinematics import matrix_rpy, rpy_matrix
 
 
-class Mechanism(Fmi2Slave):
+class Mechanism(Slave):
     author = "hydrocosim"
     description = ("Serial chain of rigid links on revolute joints driven by generalized forces: "
                    "M(q) q'' + h(q, q') = Q (eq. 7) by recursive Newton-Euler and composite rigid bodies")
-    to_xml = to_xml_with_units
-    terminate = mark_terminated
-    _get_fmu_state = get_state
-    _set_fmu_state = set_state
     state_attributes = ("time", "initialized", "y", "substep")
     n_links = 3
 
@@ -33,12 +26,9 @@ class Mechanism(Fmi2Slave):
         self.substep = None  # last accepted substep of the integrator
         self.time = 0.0
 
-    def setup_experiment(self, start_time, *args):
-        self.time = start_time
-
-    def exit_initialization_mode(self):
+    def start(self):
+        """fmi2ExitInitializationMode: the state from the parameters."""
         self.initial_state()
-        self.initialized = True
 
     def derive(self):
         """What follows from the parameters: the chain and gravity."""

@@ -2,21 +2,14 @@
 
 The number of channels is fixed when the FMU is built (subclass ValveProgramN, see hydrocosim.build).
 """
-from pythonfmu import Fmi2Slave
-
-from hydrocosim_fmu_common import (check_parameters, declare, fail, get_state, mark_terminated, set_state,
-                                    step_refusal, to_xml_with_units)
+from hydrocosim_fmu_common import Slave, check_parameters, declare, fail, step_refusal
 from hydrocosim_fmu_core.interfaces import TABLE, TABLE_SIZE, valve_program_problems, valve_program_variables
 from hydrocosim_fmu_core.physics.programs import table_program, triangular_program
 
 
-class ValveProgram(Fmi2Slave):
+class ValveProgram(Slave):
     author = "hydrocosim"
     description = "Valve opening program: u_k(t) = sign_k u(t), triangular (paper) or piecewise-linear table"
-    to_xml = to_xml_with_units
-    terminate = mark_terminated
-    _get_fmu_state = get_state
-    _set_fmu_state = set_state
     state_attributes = ("time", "initialized", "problems")
     n_channels = 3
 
@@ -25,10 +18,6 @@ class ValveProgram(Fmi2Slave):
         declare(self, valve_program_variables(self.n_channels, TABLE_SIZE))
         self.time = 0.0
         self.problems, self.table = [], None
-
-    def setup_experiment(self, start_time, *args):
-        self.time = start_time
-        self.dirty = True
 
     def derive(self):
         """What follows from the parameters: the table's times and each channel's openings."""
@@ -39,8 +28,8 @@ class ValveProgram(Fmi2Slave):
     def initial_state(self):
         self.derive()
 
-    def exit_initialization_mode(self):
-        self.initialized = True
+    def start(self):
+        """fmi2ExitInitializationMode: the state from the parameters."""
         check_parameters(self, valve_program_problems)
         self.derive()
 

@@ -16,6 +16,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
 from fmu_helpers import Single
+from hydrocosim.build import c_compiler
 from hydrocosim.physics.kinematics import cylinder_kinematics, rpy_matrix
 
 HOST_SOURCE = Path(__file__).resolve().parent / "c_host" / "fmi2_host.c"
@@ -174,19 +175,21 @@ def test_c_host_runs_cylinder_like_fmpy(host, cylinder, tmp_path):
 
 def test_c_host_reports_refused_step(host, cylinder, tmp_path):
     """V1 = 1e-6 makes the piston chamber volume negative at q = 1.396: fmi2DoStep is refused
-    with fmi2Discard and a logged cause; the host says so and exits non-zero without crashing."""
+    with fmi2Error (fmi2Discard without the status layer) and a logged cause; the host says so and
+    exits non-zero without crashing."""
     values = dict(HELD, V1=1e-6)
     assert chamber_volume(dict(cylinder["start"], V1=1e-6), HELD["q"]) < 0.0
     done = run_host(host, cylinder, values, OUTPUTS, tmp_path)
     assert done.returncode == EXIT_FMI, f"exit status {done.returncode} (negative = signal):\n{done.stderr}"
     assert done.stdout == ""  # not a single step completed
-    assert "fmi2DoStep returned fmi2Discard (2) at t = 0" in done.stderr, done.stderr
+    status = "fmi2Error (3)" if c_compiler() else "fmi2Discard (2)"
+    assert f"fmi2DoStep returned {status} at t = 0" in done.stderr, done.stderr
     assert "volume" in done.stderr
     assert "[fmi2Fatal]" not in done.stderr and "teardown" not in done.stderr, done.stderr
 
     # fmpy in-process sees the same refusal and the same message.
     with Single(cylinder["fmu"], inputs=values) as unit:
-        with pytest.raises(FMICallException, match="status 2"):
+        with pytest.raises(FMICallException, match=f"status {3 if c_compiler() else 2}"):
             unit.step(H)
         message = unit.slave.last_error()
     assert "volume" in message
@@ -195,10 +198,11 @@ def test_c_host_reports_refused_step(host, cylinder, tmp_path):
 
 def test_c_host_without_libpython_fails_to_load(host, cylinder, tmp_path):
     """Why the README's LD_PRELOAD is needed: pythonfmu's binary has undefined Python C API
-    symbols and no DT_NEEDED entry for libpython, so a plain C host cannot even load it."""
+    symbols and no DT_NEEDED entry for libpython, so a plain C host cannot even load it. With the
+    status layer the FMU's library loads and fmi2Instantiate returns NULL, logging why."""
     env_preload = os.environ.get("LD_PRELOAD", "")
     if "libpython" in env_preload:
         pytest.skip("libpython is already preloaded into this test run")
     done = run_host(host, cylinder, HELD, OUTPUTS, tmp_path, n_steps=1, preload=False)
-    assert done.returncode == 1, done.stderr
+    assert done.returncode == (EXIT_FMI if c_compiler() else 1), done.stderr
     assert "cannot load" in done.stderr and "undefined symbol: " in done.stderr, done.stderr

@@ -13,7 +13,8 @@ from fmpy.validation import validate_fmu
 
 from fmu_helpers import Single
 from hydrocosim import interfaces
-from hydrocosim.build import build_fmu
+from hydrocosim.build import build_fmu, c_compiler
+from hydrocosim.fmi2 import FmuArchive, Slave
 from hydrocosim.cli import main
 from hydrocosim.physics import control
 from hydrocosim.scenario import load_scenario
@@ -117,7 +118,7 @@ NEW = (("JointTrajectory", 1), ("JointTrajectory", 3), ("JointPositionController
 def test_new_fmus_validate_and_import_only_the_standard_library(fmu_dir, model, size):
     path = build_fmu(model, size, fmu_dir)
     assert validate_fmu(str(path)) == []
-    allowed = set(sys.stdlib_module_names) | {"pythonfmu", "hydrocosim_fmu_core", "hydrocosim_fmu_common"}
+    allowed = set(sys.stdlib_module_names) | {"pythonfmu"}
     with zipfile.ZipFile(path) as z:
         assert "resources/hydrocosim_fmu_core/physics/control.py" in z.namelist()
         for name in z.namelist():
@@ -125,7 +126,7 @@ def test_new_fmus_validate_and_import_only_the_standard_library(fmu_dir, model, 
                 for node in ast.walk(ast.parse(z.read(name))):
                     mods = ([a.name for a in node.names] if isinstance(node, ast.Import) else
                             [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 else [])
-                    assert all(m.split(".")[0] in allowed for m in mods), (name, mods)
+                    assert all(m.split(".")[0] in allowed or m.startswith("hydrocosim_fmu_") for m in mods), (name, mods)
 
 
 def test_controller_declares_its_direct_feedthrough(fmu_dir):
@@ -155,13 +156,24 @@ def test_trajectory_fmu_outputs_follow_the_core(fmu_dir, interpolation):
 
 
 def test_trajectory_fmu_refuses_decreasing_times_with_a_logged_error(fmu_dir):
-    par = {"table_n": 3, "table_t[1]": 0.0, "table_t[2]": 1.0, "table_t[3]": 0.5}
-    with Single(build_fmu("JointTrajectory", 1, fmu_dir), parameters=par, name="traj7") as traj:
-        message = traj.slave.last_error()
-        assert "traj7" in message and "table_t[3]" in message and "increasing" in message
-        assert math.isfinite(traj.get("q_ref[1]"))
-        with pytest.raises(FMICallException):
-            traj.step(0.1)
+    """fmi2ExitInitializationMode says fmi2Error with the cause; every step after is refused."""
+    archive = FmuArchive(build_fmu("JointTrajectory", 1, fmu_dir))
+    traj = Slave(archive, "traj7")
+    traj.enter_initialization(0.0, None)
+    traj.set_integer(traj.vr(["table_n"]), [3])
+    traj.set_real(traj.vr(["table_t[1]", "table_t[2]", "table_t[3]"]), [0.0, 1.0, 0.5])
+    if c_compiler():  # with the status layer; pythonfmu alone ignores the refusal at this call
+        with pytest.raises(FMICallException, match=r"status 3 \(error\)"):
+            traj.exit_initialization()
+    else:
+        traj.exit_initialization()
+    message = traj.last_error()
+    assert "traj7" in message and "table_t[3]" in message and "increasing" in message
+    assert math.isfinite(traj.get_real(traj.vr(["q_ref[1]"]))[0])
+    with pytest.raises(FMICallException):
+        traj.do_step(0.0, 0.1)
+    traj.free()
+    archive.close()
 
 
 def _controller(fmu_dir, **par):

@@ -1,22 +1,24 @@
-"""FMI calls a host may get wrong, and the lifecycle: each wrong call is refused with a logged message
-and the process lives on; outputs never become NaN; fmi2Reset returns an instance to its initial state;
-1000 lifecycles in one process do not leak; instances of one FMU are independent."""
+"""FMI calls a host may get wrong, and the lifecycle: each wrong call returns fmi2Error with a logged
+message naming the instance and the cause, and the instance and the process live on; outputs never
+become NaN; fmi2Reset returns an instance to its initial state; 1000 lifecycles in one process do not
+leak; instances of one FMU are independent, each with its own logger."""
 import math
+import subprocess
+import zipfile
 
+import fmpy
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException, calloc, free
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE)
 
-from hydrocosim.build import build_fmu
+from hydrocosim.build import STATUS_LAYER, build_fmu, c_compiler, fmu_source_dir
 
 
 class Raw:
-    """One FMU, unpacked once, through fmpy's FMU2Slave; one logger for all its instances.
-
-    pythonfmu sends every instance's messages to a logger registered earlier in the process, so all
-    instances share one callback object that lives as long as the FMU (a freed one would dangle)."""
+    """One FMU, unpacked once, through fmpy's FMU2Slave; one logger for all its instances, kept as long
+    as the FMU (FMI 2.0: the callbacks outlive the instances)."""
 
     def __init__(self, path):
         self.md = read_model_description(str(path))
@@ -31,18 +33,19 @@ class Raw:
         self.instances = []  # kept: pythonfmu may still refer to them
 
     def _log(self, env, name, status, category, message):
-        self.messages.append(message.decode(errors="replace") if message else "")
+        self.messages.append((name.decode() if name else "") + " | " + (message.decode(errors="replace") if message else ""))
 
     def text(self):
         out = "\n".join(self.messages)
         self.messages.clear()
         return out
 
-    def new(self, name="unit"):
+    def new(self, name="unit", keep=True, logging_on=True):
         fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
                         modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
-        self.instances.append(fmu)
+        fmu.instantiate(callbacks=self.callbacks, loggingOn=logging_on)
+        if keep:
+            self.instances.append(fmu)
         return fmu
 
     def initialized(self, name="unit", values=None):
@@ -53,6 +56,12 @@ class Raw:
             fmu.setReal([self.vr[key]], [value])
         fmu.exitInitializationMode()
         return fmu
+
+
+# the status layer is compiled into every FMU on a machine with a C compiler (CI has gcc); without it a
+# refused call is pythonfmu's fmi2Discard, and a wrong value reference fmi2Fatal
+LAYER = c_compiler() is not None
+needs_layer = pytest.mark.skipif(not LAYER, reason="no C compiler: the FMUs have pythonfmu's statuses only")
 
 
 @pytest.fixture(scope="module")
@@ -69,15 +78,86 @@ HELD = {"q": 1.396, "qd": 0.1, "u": 5e-7}
 
 
 def refused(call):
+    """The call fails with fmi2Error (not fmi2Discard, and not fmi2Fatal, which would end the instance)."""
     with pytest.raises(FMICallException) as info:
         call()
+    assert info.value.status == (3 if LAYER else 2), str(info.value)  # fmi2Error (fmi2Discard)
     return str(info.value)
 
 
+@needs_layer
+def test_every_fmu_has_the_status_layer_and_it_compiles_cleanly(tmp_path, fmu_dir):
+    """The Linux binary is fmi2_functions.c, pythonfmu's beside it; the source is warning-free."""
+    cmd = [*c_compiler().split(), "-std=c99", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
+           f"-I{fmpy.__path__[0]}/c-code", "-o", str(tmp_path / "layer.so"), str(fmu_source_dir() / STATUS_LAYER),
+           "-ldl", "-lpthread"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    with zipfile.ZipFile(build_fmu("HydraulicCylinder", None, fmu_dir)) as z:
+        names = set(z.namelist())
+    assert {"binaries/linux64/HydraulicCylinder.so", "binaries/linux64/HydraulicCylinder_pythonfmu.so"} <= names
+
+
 def test_do_step_before_initialization_is_refused(cylinder):
-    """Refused silently: before initialization pythonfmu would route a message to another instance's logger."""
-    fmu = cylinder.new()
-    assert "discard" in refused(lambda: fmu.doStep(0.0, 1e-3))
+    fmu = cylinder.new("early")
+    refused(lambda: fmu.doStep(0.0, 1e-3))
+    assert "early | early: t = 0 s: doStep before initialization" in cylinder.text()
+    fmu.freeInstance()
+
+
+@pytest.mark.parametrize("call, name", [
+    (lambda fmu: fmu.setupExperiment(startTime=1.0), "fmi2SetupExperiment"),
+    (lambda fmu: fmu.enterInitializationMode(), "fmi2EnterInitializationMode"),
+    (lambda fmu: fmu.exitInitializationMode(), "fmi2ExitInitializationMode"),
+])
+def test_initialization_calls_after_initialization_are_refused(cylinder, call, name):
+    """Out of the FMI 2.0 call sequence: refused, and the instance's time and state are untouched."""
+    fmu = cylinder.initialized("sequence", values=HELD)
+    fmu.doStep(0.0, 1e-3)
+    p_before = fmu.getReal([cylinder.vr["p1"]])
+    refused(lambda: call(fmu))
+    assert f"sequence: t = 0.001 s: {name} after initialization" in cylinder.text()
+    assert fmu.getReal([cylinder.vr["p1"]]) == p_before
+    fmu.doStep(1e-3, 1e-3)  # the instance goes on from where it was
+    fmu.freeInstance()
+
+
+@needs_layer
+@pytest.mark.parametrize("call, cause", [
+    (lambda fmu, vr: fmu.getReal([vr["p1"], 10 ** 6]), "value reference 1000000 is not a variable of this FMU"),
+    (lambda fmu, vr: fmu.setReal([10 ** 6], [1.0]), "value reference 1000000 is not a variable of this FMU"),
+    (lambda fmu, vr: fmu.getInteger([vr["p1"]]), "(p1) is of type Real, not Integer"),
+    (lambda fmu, vr: fmu.setReal([vr["Q"]], [1.0]), "(Q) is an output and cannot be set"),
+    (lambda fmu, vr: fmu.getBoolean([0]), "is of type Real, not Boolean"),
+])
+def test_wrong_value_references_are_refused_and_the_instance_lives_on(cylinder, call, cause):
+    """pythonfmu alone would raise inside Python: fmi2Fatal, and the instance destroyed."""
+    fmu = cylinder.initialized("vr", values=HELD)
+    q_before = fmu.getReal([cylinder.vr["Q"]])
+    refused(lambda: call(fmu, cylinder.vr))
+    assert cause in cylinder.text()
+    assert fmu.getReal([cylinder.vr["Q"]]) == q_before  # nothing was set
+    fmu.doStep(0.0, 1e-3)  # and the instance goes on
+    fmu.freeInstance()
+
+
+@needs_layer
+def test_each_instance_logs_to_its_own_logger(fmu_dir):
+    """Two instances with their own callbacks: each message reaches the logger of its instance only."""
+    a, b = (Raw(build_fmu("HydraulicCylinder", None, fmu_dir)) for _ in range(2))
+    fa, fb = a.new("first"), b.new("second")
+    refused(lambda: fb.doStep(0.0, 1e-3))
+    refused(lambda: fa.doStep(0.0, -1.0))
+    assert a.text().startswith("first | first: t = 0 s") and b.text().startswith("second | second: t = 0 s")
+    fa.freeInstance()
+    fb.freeInstance()
+
+
+@needs_layer
+def test_errors_reach_the_host_with_logging_off_and_other_messages_do_not(cylinder):
+    fmu = cylinder.new("quiet", logging_on=False)
+    refused(lambda: fmu.doStep(0.0, 1e-3))
+    assert "doStep before initialization" in cylinder.text()
     fmu.freeInstance()
 
 
@@ -85,7 +165,7 @@ def test_do_step_before_initialization_is_refused(cylinder):
 def test_a_step_that_is_not_positive_and_finite_is_refused(cylinder, step):
     fmu = cylinder.initialized(values=HELD)
     before = fmu.getReal([cylinder.vr["p1"]])
-    assert "discard" in refused(lambda: fmu.doStep(0.0, step))
+    refused(lambda: fmu.doStep(0.0, step))
     assert "communication step" in cylinder.text()
     assert fmu.getReal([cylinder.vr["p1"]]) == before  # nothing changed
     fmu.doStep(0.0, 1e-3)  # and the instance goes on
@@ -97,7 +177,7 @@ def test_do_step_after_terminate_is_refused(cylinder):
     fmu = cylinder.initialized(values=HELD)
     fmu.doStep(0.0, 1e-3)
     fmu.terminate()
-    assert "discard" in refused(lambda: fmu.doStep(1e-3, 1e-3))
+    refused(lambda: fmu.doStep(1e-3, 1e-3))
     assert "after fmi2Terminate" in cylinder.text()
     fmu.freeInstance()
 
@@ -105,7 +185,7 @@ def test_do_step_after_terminate_is_refused(cylinder):
 def test_fixed_parameter_after_initialization_is_ignored_with_an_error(cylinder):
     fmu = cylinder.initialized(values=HELD)
     q_before = fmu.getReal([cylinder.vr["Q"]])
-    fmu.setReal([cylinder.vr["F1"]], [1.0])
+    refused(lambda: fmu.setReal([cylinder.vr["F1"]], [1.0]))
     assert "parameter F1 is fixed after initialization" in cylinder.text()
     assert fmu.getReal([cylinder.vr["F1"]]) == [pytest.approx(3.14e-4)]
     assert fmu.getReal([cylinder.vr["Q"]]) == q_before
@@ -118,7 +198,7 @@ def test_non_finite_inputs_are_refused_and_outputs_stay_finite(cylinder, name, v
     fmu = cylinder.initialized(values=HELD)
     fmu.doStep(0.0, 1e-3)
     fmu.setReal([cylinder.vr[name]], [value])
-    assert "discard" in refused(lambda: fmu.doStep(1e-3, 1e-3))
+    refused(lambda: fmu.doStep(1e-3, 1e-3))
     assert f"input {name} is not finite" in cylinder.text()
     outputs = [v.valueReference for v in cylinder.md.modelVariables if v.causality == "output"]
     assert all(math.isfinite(x) for x in fmu.getReal(outputs))
@@ -177,28 +257,51 @@ def rss_mb():
         return int(f.read().split()[1]) * 4096 / 2 ** 20
 
 
-def test_a_thousand_lifecycles_through_reset_do_not_leak(cylinder):
-    """initialize, step, reset: 1000 times on one instance in this process, under 10 MB of growth.
+def initialized_and_stepped(raw, fmu):
+    """setupExperiment to a first step of the held cylinder; its outputs are finite."""
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setReal([raw.vr[k] for k in HELD], list(HELD.values()))
+    fmu.exitInitializationMode()
+    fmu.doStep(0.0, 1e-3)
+    assert math.isfinite(fmu.getReal([raw.vr["p1"]])[0])
 
-    (A fresh fmi2Instantiate / fmi2FreeInstance pair costs about 44 kB that pythonfmu 0.7's C layer never
-    frees, with no Python object of ours left alive: measured with tracemalloc, reported in the README.)"""
+
+def growth_over_cycles(cycle, n=1000, warm_up=50):
+    """RSS growth in MB over n calls of cycle(i), after warm_up calls (caches, the interpreter's arenas)."""
+    for i in range(warm_up):
+        cycle(i)
+    before = rss_mb()
+    for i in range(n):
+        cycle(i)
+    return rss_mb() - before
+
+
+def test_a_thousand_lifecycles_do_not_leak(cylinder):
+    """instantiate, initialize, step, reset, initialize, step, terminate, free: 1000 times in this
+    process, a new fmpy FMU2Slave each time, under 10 MB of growth. (pythonfmu runs the FMU's entry
+    script anew at each fmi2Instantiate and keeps what it defines: the entry is a few lines, so that is
+    about 5 kB an instance instead of the model's 44 kB.)"""
+    def cycle(i):
+        fmu = cylinder.new(f"cycle{i}", keep=False)
+        initialized_and_stepped(cylinder, fmu)
+        fmu.reset()
+        initialized_and_stepped(cylinder, fmu)
+        fmu.terminate()
+        fmu.freeInstance()
+    growth = growth_over_cycles(cycle)
+    print(f"RSS growth over 1000 full lifecycles: {growth:.2f} MB")
+    assert growth < 10.0
+
+
+def test_a_thousand_lifecycles_through_reset_do_not_leak(cylinder):
+    """initialize, step, reset: 1000 times on one instance in this process, under 10 MB of growth."""
     fmu = cylinder.new("cycled")
 
     def cycle(i):
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.setReal([cylinder.vr[k] for k in HELD], list(HELD.values()))
-        fmu.exitInitializationMode()
-        fmu.doStep(0.0, 1e-3)
-        fmu.doStep(1e-3, 1e-3)
-        assert math.isfinite(fmu.getReal([cylinder.vr["p1"]])[0])
+        initialized_and_stepped(cylinder, fmu)
         fmu.reset()
-    for i in range(100):  # warm up: caches, the interpreter's arenas
-        cycle(i)
-    before = rss_mb()
-    for i in range(1000):
-        cycle(i)
-    growth = rss_mb() - before
+    growth = growth_over_cycles(cycle)
     fmu.terminate()
     fmu.freeInstance()
     print(f"RSS growth over 1000 reset lifecycles: {growth:.2f} MB")

@@ -48,10 +48,11 @@ def test_structured_names_and_size(fmu_dir):
 
 
 def test_fmu_runtime_imports_only_the_standard_library(fmu_dir):
-    """The bundled sources import nothing outside the standard library, pythonfmu and themselves."""
+    """The bundled sources import nothing outside the standard library, pythonfmu and themselves
+    (hydrocosim_fmu_*: the core, the common part and the model modules)."""
     import ast
     import sys
-    allowed = set(sys.stdlib_module_names) | {"pythonfmu", "hydrocosim_fmu_core", "hydrocosim_fmu_common"}
+    allowed = set(sys.stdlib_module_names) | {"pythonfmu"}
     for model, size in MODELS:
         with zipfile.ZipFile(build_fmu(model, size, fmu_dir)) as z:
             for name in z.namelist():
@@ -64,7 +65,8 @@ def test_fmu_runtime_imports_only_the_standard_library(fmu_dir):
                     elif isinstance(node, ast.ImportFrom) and node.level == 0:
                         mods = [node.module]
                     for mod in mods:
-                        assert mod.split(".")[0] in allowed, (name, mod)
+                        top = mod.split(".")[0]
+                        assert top in allowed or top.startswith("hydrocosim_fmu_"), (name, mod)
 
 
 def _filling_time_pressure(p0, ps, rate, k, t):

@@ -63,6 +63,7 @@ class Slave:
 
     def _log(self, component, instance_name, status, category, message):
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        text = text.replace("%%", "%")  # a printf format without arguments (FMI 2.0)
         self.messages.append((STATUS[status] if 0 <= status < len(STATUS) else str(status), text))
 
     def vr(self, names):
