@@ -1,6 +1,7 @@
-"""What every hydrocosim FMU shares: the Slave base class (value references checked, FMU state,
-terminate), variables declared from hydrocosim.interfaces, lazy outputs (recomputed when an input or
-the state changed), units in modelDescription.xml."""
+"""What every hydrocosim FMU shares: the Slave base class (FMI call sequence, value references checked,
+FMU state, terminate) and TimeTable for the table programs, variables declared from
+hydrocosim.interfaces, lazy outputs (recomputed when an input or the state changed), units in
+modelDescription.xml."""
 import copy
 import math
 import sys
@@ -9,7 +10,7 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
-from hydrocosim_fmu_core.interfaces import UNITS
+from hydrocosim_fmu_core.interfaces import TABLE_SIZE, UNITS
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
               "output": Fmi2Causality.output}
@@ -116,9 +117,9 @@ def step_refusal(slave, step_size):
     """Why a doStep cannot be taken now (the instance's state, its parameters, the step size), or None."""
     if not slave.initialized:
         return "doStep before initialization (fmi2ExitInitializationMode has not been called)"
-    if getattr(slave, "terminated", False):
+    if slave.terminated:
         return "doStep after fmi2Terminate"
-    if getattr(slave, "problems", None):
+    if slave.problems:
         return "; ".join(slave.problems)
     if not (math.isfinite(step_size) and step_size > 0.0):
         return f"the communication step {step_size!r} is not a positive finite number"
@@ -176,22 +177,25 @@ class Slave(Fmi2Slave):
     terminate = mark_terminated
     _get_fmu_state = get_state
     _set_fmu_state = set_state
+    terminated = False
+    problems = ()  # the parameters' inconsistencies (check_parameters), for models that check them
 
-    def _out_of_sequence(self, call):
-        if self.initialized or getattr(self, "terminated", False):
-            return fail(self, self.time, f"{call} after initialization (fmi2Reset returns to before it)")
-        return None
+    def _in_sequence(self, call):
+        """True before initialization; after it the call is refused (False)."""
+        if not (self.initialized or self.terminated):
+            return True
+        return fail(self, self.time, f"{call} after initialization (fmi2Reset returns to before it)")
 
     def setup_experiment(self, start_time, *args):
-        if self._out_of_sequence("fmi2SetupExperiment") is None:
+        if self._in_sequence("fmi2SetupExperiment"):
             self.time = start_time
             self.dirty = True
 
     def enter_initialization_mode(self):
-        self._out_of_sequence("fmi2EnterInitializationMode")
+        self._in_sequence("fmi2EnterInitializationMode")
 
     def exit_initialization_mode(self):
-        if self._out_of_sequence("fmi2ExitInitializationMode") is None:
+        if self._in_sequence("fmi2ExitInitializationMode"):
             self.start()
             self.initialized = True
 
@@ -243,3 +247,39 @@ class Slave(Fmi2Slave):
 
     def set_string(self, vrs, values):
         self._set(vrs, values, String, Fmi2Slave.set_string)
+
+
+class TimeTable(Slave):
+    """A function of time through a table of n channels: the model gives its variables, the prefix of its
+    per-channel values (<table_values>[k,i] at table_t[i]), its parameter check and compute_outputs; the
+    table is derived once from the parameters and a step only advances the clock."""
+    state_attributes = ("time", "initialized", "problems")
+    n_channels = 3
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        declare(self, self.variables(self.n_channels, TABLE_SIZE))
+        self.time = 0.0
+        self.problems, self.table = [], None
+
+    def derive(self):
+        """What follows from the parameters: the table's times and each channel's values."""
+        v, m, values = self.v, int(self.v["table_n"]), self.table_values
+        self.table = ([v[f"table_t[{i}]"] for i in range(1, m + 1)],
+                      [[v[f"{values}[{k},{i}]"] for i in range(1, m + 1)] for k in range(1, self.n_channels + 1)])
+
+    def initial_state(self):
+        self.derive()
+
+    def start(self):
+        """fmi2ExitInitializationMode: the parameters checked, the table derived."""
+        check_parameters(self, self.problems_of)
+        self.derive()
+
+    def do_step(self, current_time, step_size):
+        refusal = step_refusal(self, step_size)
+        if refusal:
+            return fail(self, current_time, refusal)
+        self.time = current_time + step_size
+        self.dirty = True
+        return True

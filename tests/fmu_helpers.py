@@ -1,4 +1,4 @@
-"""Drive one FMU by itself through the project's fmpy wrapper."""
+"""Drive one FMU by itself through the project's fmpy wrapper; the one-link arm of the scenario tests."""
 from hydrocosim.fmi2 import FmuArchive, Slave
 
 
@@ -39,3 +39,20 @@ class Single:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def one_link_arm(q0, qd0=0.0):
+    """The paper's link 1 (horizontal plane, gravity along -z) as a scenario's instance `arm`, in TOML."""
+    return f"""[instances.arm]
+model = "Mechanism"
+links = 1
+[instances.arm.parameters]
+m = [6.0]
+c = [[0.4, 0.0, 0.0]]
+Ixx = [0.32]
+Iyy = [0.32]
+Izz = [0.32]
+q0 = [{q0}]
+qd0 = [{qd0}]
+g = [0.0, 0.0, -9.81]
+"""

@@ -11,7 +11,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from fmu_helpers import Single
+from fmu_helpers import Single, one_link_arm
 from hydrocosim import interfaces
 from hydrocosim.build import build_fmu, c_compiler
 from hydrocosim.fmi2 import FmuArchive, Slave
@@ -272,18 +272,7 @@ step = 1e-3
 algorithm = "gauss-seidel"
 extrapolation = 0
 order = ["traj", "ctrl", "G1", "arm"]
-[instances.arm]
-model = "Mechanism"
-links = 1
-[instances.arm.parameters]
-m = [6.0]
-c = [[0.4, 0.0, 0.0]]
-Ixx = [0.32]
-Iyy = [0.32]
-Izz = [0.32]
-q0 = [{Q0}]
-g = [0.0, 0.0, -9.81]
-[instances.G1]
+{one_link_arm(Q0)}[instances.G1]
 model = "HydraulicCylinder"
 [instances.G1.parameters]
 {G1}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from fmu_helpers import Single
+from fmu_helpers import Single, one_link_arm
 from hydrocosim.build import build_fmu
 from hydrocosim.cli import main
 from hydrocosim.interfaces import cylinder_variables
@@ -221,19 +221,7 @@ step = {step}
 algorithm = "gauss-seidel"
 extrapolation = 0
 order = ["G1", "arm"]
-[instances.arm]
-model = "Mechanism"
-links = 1
-[instances.arm.parameters]
-m = [6.0]
-c = [[0.4, 0.0, 0.0]]
-Ixx = [0.32]
-Iyy = [0.32]
-Izz = [0.32]
-q0 = [{Q0}]
-qd0 = [{qd0}]
-g = [0.0, 0.0, -9.81]
-[instances.G1]
+{one_link_arm(Q0, qd0)}[instances.G1]
 model = "HydraulicCylinder"
 inputs = {{ u = {u} }}
 [instances.G1.parameters]

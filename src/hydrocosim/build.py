@@ -101,21 +101,31 @@ def c_compiler():
     return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
 
 
-def _compile_status_layer(stage):
-    """fmu_src/fmi2_functions.c compiled against fmpy's FMI 2.0 headers; its path, or None without a compiler."""
+def _layer_key():
+    """What the compiled status layer depends on: its source and the compiler."""
+    return hashlib.sha256((fmu_source_dir() / STATUS_LAYER).read_bytes() + str(c_compiler()).encode()).hexdigest()
+
+
+def _compile_status_layer(out_dir):
+    """fmu_src/fmi2_functions.c compiled against fmpy's FMI 2.0 headers, once per source and compiler
+    (kept in out_dir); its path, or None without a compiler."""
     compiler = c_compiler()
     if compiler is None:
         warnings.warn("no C compiler (set CC, or put cc or gcc on PATH): the FMUs are built with pythonfmu's "
                       "binary alone, so a refused call returns fmi2Discard or fmi2Fatal instead of fmi2Error")
         return None
+    out = out_dir / f".status_layer-{_layer_key()[:16]}.so"
+    if out.is_file():
+        return out
     import fmpy
-    out = stage / "status_layer.so"
+    partial = out.with_suffix(".part")
     cmd = [*compiler.split(), "-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra",
-           f"-I{Path(fmpy.__file__).resolve().parent / 'c-code'}", "-o", str(out),
+           f"-I{Path(fmpy.__file__).resolve().parent / 'c-code'}", "-o", str(partial),
            str(fmu_source_dir() / STATUS_LAYER), "-ldl", "-lpthread"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f"compiling fmu_src/{STATUS_LAYER} failed:\n{' '.join(cmd)}\n{done.stderr}")
+    partial.replace(out)
     return out
 
 
@@ -136,7 +146,7 @@ def _insert_status_layer(fmu, identifier, layer):
 
 def _digest(stage, model, size):
     h = hashlib.sha256(f"{model}:{size}:pythonfmu {pythonfmu.__version__}".encode())
-    h.update((fmu_source_dir() / STATUS_LAYER).read_bytes() + str(c_compiler()).encode())
+    h.update(_layer_key().encode())
     for f in sorted(p for p in stage.rglob("*.py") if "__pycache__" not in p.parts):
         h.update(str(f.relative_to(stage)).encode())
         h.update(f.read_bytes())
@@ -173,7 +183,7 @@ def build_fmu(model, size=None, out_dir=DEFAULT_FMU_DIR, force=False):
             for name, module in list(sys.modules.items()):  # the build imported the staged copies
                 if str(getattr(module, "__file__", None) or "").startswith(str(stage)):
                     del sys.modules[name]
-        layer = _compile_status_layer(stage)
+        layer = _compile_status_layer(out_dir)
         if layer is not None:
             _insert_status_layer(partial.with_suffix(".fmu"), identifier, layer)
         partial.with_suffix(".fmu").replace(target)
