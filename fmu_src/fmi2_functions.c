@@ -1,11 +1,19 @@
 /* The FMI 2.0 functions of a hydrocosim FMU: pythonfmu's, loaded from beside this library
- * (<identifier>_pythonfmu.so), with the statuses FMI 2.0 asks for.
+ * (<identifier>_pythonfmu.so), with a Python runtime found first and the statuses FMI 2.0 asks for.
  *
- * pythonfmu 0.7 can only return fmi2Discard for a refused step and fmi2Fatal for a Python exception
- * (after which the instance is gone). The models therefore refuse a call by logging an fmi2Error
+ * Python: pythonfmu's binary needs the Python C API in the process; python_runtime.c finds and
+ * starts one before the binary is loaded, so the FMU runs in hosts with no Python and no environment.
+ *
+ * Statuses: pythonfmu 0.7 can only return fmi2Discard for a refused step and fmi2Fatal for a Python
+ * exception (after which the instance is gone). The models therefore refuse a call by logging an fmi2Error
  * message and returning normally; this layer sees that message on its way to the host's logger and
  * returns fmi2Error for the call. So that it sees every error, pythonfmu always logs; what the host
  * gets follows FMI 2.0 and the Reference FMUs: errors always, other messages when logging is on.
+ *
+ * Exit: pythonfmu's binary resets a static shared_ptr from an ELF destructor that runs after the C++
+ * static destructors have already freed it (a use-after-free at exit, seen as heap corruption). An exit
+ * handler registered after the binary is loaded runs before those destructors and empties the pointer
+ * properly (finalizePythonInterpreter), so both later resets find nothing to free.
  * Everything else passes through unchanged.
  * Built by hydrocosim.build with the host's C compiler; without one the FMU is pythonfmu's alone. */
 #define _GNU_SOURCE
@@ -17,6 +25,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "python_runtime.h"
 
 #define INNER_SUFFIX "_pythonfmu.so"
 
@@ -24,6 +33,7 @@
 static struct {
     void *library;
     char error[8192];
+    void (*finalize)(void); /* pythonfmu's finalizePythonInterpreter */
     fmi2InstantiateTYPE *instantiate;
     fmi2FreeInstanceTYPE *freeInstance;
     fmi2SetDebugLoggingTYPE *setDebugLogging;
@@ -58,7 +68,8 @@ static struct {
     fmi2GetStringStatusTYPE *getStringStatus;
 } api;
 
-static pthread_once_t api_once = PTHREAD_ONCE_INIT;
+static pthread_mutex_t api_lock = PTHREAD_MUTEX_INITIALIZER;
+static int api_loaded;
 
 /* One instance: pythonfmu's, and the callbacks it was given (ours, with this as environment). */
 typedef struct {
@@ -77,20 +88,63 @@ static void *symbol(const char *name)
     return f;
 }
 
-static void load_api(void)
+/* file:///a%20b/resources -> /a b/resources (also file:/ and file://localhost/) */
+static void uri_to_path(const char *uri, char *path, size_t n)
+{
+    const char *p = uri;
+    if (strncmp(p, "file://localhost/", 17) == 0)
+        p += 16;
+    else if (strncmp(p, "file:///", 8) == 0)
+        p += 7;
+    else if (strncmp(p, "file:/", 6) == 0)
+        p += 5;
+    size_t j = 0;
+    for (; *p && j + 1 < n; p++) {
+        unsigned hex;
+        if (p[0] == '%' && p[1] && p[2] && sscanf(p + 1, "%2x", &hex) == 1) {
+            path[j++] = (char)hex;
+            p += 2;
+        } else {
+            path[j++] = *p;
+        }
+    }
+    path[j] = '\0';
+}
+
+static void at_exit(void)
+{
+    if (api.finalize != NULL)
+        api.finalize();
+    python_runtime_stop();
+}
+
+static void load_api(const char *resource_location)
 {
     Dl_info self;
     if (dladdr((void *)&load_api, &self) == 0 || self.dli_fname == NULL) {
         snprintf(api.error, sizeof api.error, "cannot find the FMU's own library path");
         return;
     }
-    char path[4096];
+    char path[4096], resources[4096];
     const char *dot = strrchr(self.dli_fname, '.');
     size_t stem = dot ? (size_t)(dot - self.dli_fname) : strlen(self.dli_fname);
     if (stem + sizeof INNER_SUFFIX > sizeof path) {
         snprintf(api.error, sizeof api.error, "the FMU's path is too long");
         return;
     }
+    if (resource_location != NULL && resource_location[0] != '\0') {
+        uri_to_path(resource_location, resources, sizeof resources);
+    } else { /* <fmu>/binaries/linux64/<id>.so -> <fmu>/resources */
+        snprintf(resources, sizeof resources - 16, "%s", self.dli_fname);
+        for (int up = 0; up < 3; up++) {
+            char *slash = strrchr(resources, '/');
+            if (slash != NULL)
+                *slash = '\0';
+        }
+        strcat(resources, "/resources");
+    }
+    if (python_runtime_ensure(resources, api.error, sizeof api.error) != 0)
+        return;
     /* stay loaded, as pythonfmu's library does (its interpreter thread pins it): hosts such as fmpy
      * unload the library at fmi2FreeInstance, while pythonfmu may still hold our logger */
     if (dlopen(self.dli_fname, RTLD_NOW | RTLD_NODELETE) == NULL) {
@@ -104,6 +158,9 @@ static void load_api(void)
         snprintf(api.error, sizeof api.error, "cannot load %s: %s", path, dlerror());
         return;
     }
+    /* registered after the binary's static destructors, so it runs before them */
+    api.finalize = (void (*)(void))dlsym(api.library, "finalizePythonInterpreter");
+    atexit(at_exit);
 #define LOAD(member, name) api.member = (name##TYPE *)symbol(#name)
     LOAD(instantiate, fmi2Instantiate);
     LOAD(freeInstance, fmi2FreeInstance);
@@ -192,7 +249,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    pthread_once(&api_once, load_api);
+    pthread_mutex_lock(&api_lock);
+    if (!api_loaded)
+        load_api(fmuResourceLocation);
+    api_loaded = 1;
+    pthread_mutex_unlock(&api_lock);
     if (api.error[0] != '\0') {
         if (functions != NULL && functions->logger != NULL)
             functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",

@@ -3,7 +3,7 @@
 Over a step the chamber pressures follow eqs. 4-5 with the held joint angle and rate (adaptive
 TR-BDF2, closed-form implicit stages). Switching on any effect beyond the paper (end stops, friction,
 leakage, relief, cavitation, air, hoses, valve transition, spool dynamics, overlap, rated flow) moves
-the chambers to the general balance of physics.chambers, integrated by adaptive Rosenbrock (ROS2). The outputs dQ_dq, dQ_dqd, dQ_dt describe how Q would change
+the chambers to the general balance of physics.chambers, integrated by an adaptive Rosenbrock W-method (ode23s). The outputs dQ_dq, dQ_dqd, dQ_dt describe how Q would change
 across a step, for a Mechanism that models its actuators across a step (inputs K, D, dQdt).
 """
 import math
@@ -35,9 +35,29 @@ class HydraulicCylinder(Slave):
         self.time = 0.0
 
     def start(self):
-        """fmi2ExitInitializationMode: the state from the parameters."""
+        """fmi2ExitInitializationMode: the state from the parameters; the parameters and the configuration
+        at the initial joint angle checked (an error here, not at the first step)."""
         self.initial_state()
         check_parameters(self, cylinder_problems)
+        if not self.problems:
+            cause = self.configuration_problem()
+            if cause:
+                fail(self, self.time, f"inconsistent initial configuration: {cause}")
+
+    def configuration_problem(self):
+        """Why the cylinder has no valid configuration at its joint angle (hinges, chamber volumes), or None."""
+        q = self.joint()[0]
+        if not math.isfinite(q):
+            return "input q is not finite"
+        try:
+            s, _ = self.kinematics()
+        except ValueError as error:
+            return f"{error} at q = {q:.6g} rad"
+        vol1, vol2 = self.volumes(s)
+        if vol1 <= 0.0 or vol2 <= 0.0:
+            return (f"chamber volume is not positive (V1 + F1 s = {vol1:.6g} m3, V2 - F2 s = {vol2:.6g} m3 at "
+                    f"s = {s:.6g} m, q = {q:.6g} rad)")
+        return None
 
     def derive(self):
         """What follows from the parameters: the geometry and which effects beyond the paper are on."""
@@ -151,14 +171,11 @@ class HydraulicCylinder(Slave):
         if bad:
             return fail(self, current_time, f"input {', '.join(bad)} is not finite")
         q, qd = self.joint()
-        try:
-            s, sp = self.kinematics()
-        except ValueError as error:
-            return fail(self, current_time, f"{error} at q = {q:.6g} rad")
+        cause = self.configuration_problem()
+        if cause:
+            return fail(self, current_time, cause)
+        s, sp = self.kinematics()
         vol1, vol2 = self.volumes(s)
-        if vol1 <= 0.0 or vol2 <= 0.0:
-            return fail(self, current_time, f"chamber volume is not positive (V1 + F1 s = {vol1:.6g} m3, "
-                                            f"V2 - F2 s = {vol2:.6g} m3 at s = {s:.6g} m)")
         self.p1, self.p2 = self.pressures(s)
         self.predicted = None
         try:

@@ -8,6 +8,7 @@ import sys
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from hydrocosim_fmu_core.interfaces import TABLE_SIZE, UNITS
@@ -175,6 +176,8 @@ class Slave(Fmi2Slave):
     instance destroyed."""
     to_xml = to_xml_with_units
     terminate = mark_terminated
+    # what a host runs with nothing set: the paper's example, 4 s at 1 ms
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=4.0, step_size=1e-3)
     _get_fmu_state = get_state
     _set_fmu_state = set_state
     terminated = False

@@ -33,25 +33,3 @@ def seed_copy(tmp_path):
     path = tmp_path / "seed.toml"
     shutil.copy(SEED, path)
     return path
-
-
-_exit_status = {}
-
-
-def pytest_sessionfinish(session, exitstatus):
-    _exit_status["code"] = int(exitstatus)
-
-
-def pytest_unconfigure(config):
-    """End the test process once pytest has reported, without the interpreter's teardown.
-
-    pythonfmu's shared libraries, loaded and unloaded many times by the tests, have been seen (rarely)
-    to corrupt the heap in their static destructors at interpreter exit, after every result was in;
-    that must not turn a finished run into a crash. The exit status is pytest's own.
-    """
-    import os
-    import sys
-    if "code" in _exit_status and os.environ.get("HYDROCOSIM_NORMAL_EXIT") != "1":
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(_exit_status["code"])

@@ -7,16 +7,24 @@ class Single:
 
     def __init__(self, path, parameters=None, inputs=None, name="unit"):
         self.archive = FmuArchive(path)
-        self.slave = Slave(self.archive, name)
-        self.slave.enter_initialization(0.0, None)
-        values = dict(parameters or {}, **(inputs or {}))
-        reals = {k: v for k, v in values.items() if isinstance(v, float)}
-        ints = {k: v for k, v in values.items() if isinstance(v, int)}
-        if reals:
-            self.slave.set_real(self.slave.vr(list(reals)), list(reals.values()))
-        if ints:
-            self.slave.set_integer(self.slave.vr(list(ints)), list(ints.values()))
-        self.slave.exit_initialization()
+        try:
+            self.slave = Slave(self.archive, name)
+        except BaseException:
+            self.archive.close()
+            raise
+        try:
+            self.slave.enter_initialization(0.0, None)
+            values = dict(parameters or {}, **(inputs or {}))
+            reals = {k: v for k, v in values.items() if isinstance(v, float)}
+            ints = {k: v for k, v in values.items() if isinstance(v, int)}
+            if reals:
+                self.slave.set_real(self.slave.vr(list(reals)), list(reals.values()))
+            if ints:
+                self.slave.set_integer(self.slave.vr(list(ints)), list(ints.values()))
+            self.slave.exit_initialization()
+        except BaseException:  # a refused initialization: nothing is left behind
+            self.close()
+            raise
         self.time = 0.0
 
     def set(self, values):

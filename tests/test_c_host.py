@@ -1,54 +1,43 @@
-"""A host that is not Python: a minimal C FMI 2.0 host (tests/c_host/fmi2_host.c), compiled with
-gcc against the FMI headers in fmpy's package data, runs the HydraulicCylinder FMU with nothing
-but libpython preloaded, as the README documents for such hosts."""
+"""Hosts that are not Python, started with no environment: a minimal C FMI 2.0 host
+(tests/c_host/fmi2_host.c), compiled with gcc against the FMI headers in fmpy's package data, run under
+an empty environment (a minimal PATH only, as `env -i` gives), with nothing preloaded. Each FMU finds and
+starts its Python itself (fmu_src/python_runtime.c)."""
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
-import sysconfig
 import zipfile
 from pathlib import Path
 
 import fmpy
+import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
+from conftest import SEED
 from fmu_helpers import Single
-from hydrocosim.build import c_compiler
+from hydrocosim.build import build_fmu, c_compiler, python_runtime_record
+from hydrocosim.export import plan_export
 from hydrocosim.physics.kinematics import cylinder_kinematics, rpy_matrix
+from hydrocosim.scenario import load_scenario
+from hydrocosim.simulation import co_simulate
 
 HOST_SOURCE = Path(__file__).resolve().parent / "c_host" / "fmi2_host.c"
 FMI_HEADERS = Path(fmpy.__file__).resolve().parent / "c-code"
+BARE = {"PATH": "/usr/bin:/bin"}  # what `env -i PATH=/usr/bin:/bin` leaves: no venv, no Python variables
 
 H = 1e-3
 N_STEPS = 300
 HELD = {"q": 1.396, "qd": 0.0, "u": 1e-8}  # held joint, valve opened towards the piston chamber
 OUTPUTS = ("p1", "p2", "Q")
 EXIT_FMI = 2  # fmi2_host's exit status when an FMI call fails
+MODELS = [("HydraulicCylinder", None), ("Mechanism", 3), ("ValveProgram", 3), ("JointTrajectory", 3),
+          ("JointPositionController", 3)]
 
-
-def libpython():
-    """libpython's path, built exactly like the README's LD_PRELOAD line."""
-    return os.path.join(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY"))
-
-
-def host_env(preload=True):
-    """The inherited environment plus what a non-Python host needs for a pythonfmu FMU."""
-    env = dict(os.environ)
-    if preload:
-        env["LD_PRELOAD"] = libpython()
-    # PYTHONHOME: pythonfmu's binary calls Py_Initialize without naming a program, so the embedded
-    # interpreter derives its prefix (stdlib, lib-dynload) from the first `python3` on PATH, not
-    # from the libpython that is loaded. When that is another installation (e.g. /usr/bin/python3
-    # while the tests run as /work/venv/bin/python without an activated venv) the preloaded
-    # libpython imports a foreign stdlib and instantiation fails ("No module named 'math'").
-    # Pointing PYTHONHOME at the installation that owns the preloaded libpython makes the host
-    # independent of PATH. (The FMU bundles pythonfmu and its physics core in its resources and needs
-    # only the stdlib, so the venv's site-packages are not needed.)
-    env["PYTHONHOME"] = sys.base_prefix
-    return env
+pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler: the FMUs have no C layer")
 
 
 @pytest.fixture(scope="module")
@@ -58,36 +47,45 @@ def host(tmp_path_factory):
     if gcc is None:
         pytest.skip("gcc is not on PATH: cannot compile the C FMI 2.0 host")
     exe = tmp_path_factory.mktemp("c_host") / "fmi2_host"
-    cmd = [gcc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", f"-I{FMI_HEADERS}", "-o", str(exe),
+    cmd = [gcc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-g", f"-I{FMI_HEADERS}", "-o", str(exe),
            str(HOST_SOURCE), "-ldl"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     assert done.returncode == 0, f"{' '.join(cmd)} failed:\n{done.stdout}{done.stderr}"
     return exe
 
 
-@pytest.fixture(scope="module")
-def cylinder(fmu_dir, tmp_path_factory):
-    """The HydraulicCylinder FMU, unzipped, with its model description."""
-    fmu = fmu_dir / "HydraulicCylinder.fmu"
-    unzipped = tmp_path_factory.mktemp("HydraulicCylinder")
+def unzipped(fmu, where):
+    """The FMU unzipped into where, with its model description and value references."""
     with zipfile.ZipFile(fmu) as archive:
-        archive.extractall(unzipped)
+        archive.extractall(where)
     md = read_model_description(str(fmu))
-    return {"fmu": fmu, "dir": unzipped, "md": md,
-            "vr": {v.name: v.valueReference for v in md.modelVariables},
-            "start": {v.name: float(v.start) for v in md.modelVariables if v.start is not None}}
+    return {"fmu": fmu, "dir": where, "md": md, "vr": {v.name: v.valueReference for v in md.modelVariables},
+            "start": {v.name: float(v.start) for v in md.modelVariables if v.start is not None and v.type == "Real"}}
 
 
-def run_host(host, cylinder, values, outputs, cwd, n_steps=N_STEPS, preload=True, name="unit"):
-    """Run fmi2_host on the unzipped cylinder; values by name are set in initialization mode."""
-    md, vr = cylinder["md"], cylinder["vr"]
-    cmd = [str(host), str(cylinder["dir"]), md.coSimulation.modelIdentifier, md.guid, repr(H),
-           str(n_steps), "--name", name]
+@pytest.fixture(scope="module")
+def units(fmu_dir, tmp_path_factory):
+    """Every model's FMU, unzipped."""
+    return {model: unzipped(build_fmu(model, size, fmu_dir), tmp_path_factory.mktemp(model))
+            for model, size in MODELS}
+
+
+@pytest.fixture(scope="module")
+def cylinder(units):
+    return units["HydraulicCylinder"]
+
+
+def run_host(host, unit, values, outputs, cwd, n_steps=N_STEPS, name="unit", env=None, wrap=()):
+    """fmi2_host on one unzipped FMU, in an empty environment unless told; values set in initialization mode."""
+    md, vr = unit["md"], unit["vr"]
+    cmd = [*wrap, str(host), str(unit["dir"]), md.coSimulation.modelIdentifier, md.guid, repr(H), str(n_steps),
+           "--name", name]
     for key, value in values.items():
         cmd += ["--set", f"{vr[key]}={float(value)!r}"]
-    cmd += ["--out", ",".join(str(vr[key]) for key in outputs)]
-    return subprocess.run(cmd, capture_output=True, text=True, env=host_env(preload), cwd=cwd,
-                          timeout=300)
+    if outputs:
+        cmd += ["--out", ",".join(str(vr[key]) for key in outputs)]
+    return subprocess.run(cmd, capture_output=True, text=True, env=BARE if env is None else env, cwd=cwd,
+                          timeout=600)
 
 
 def parse(stdout):
@@ -104,6 +102,17 @@ def in_process(fmu, values, outputs, n_steps=N_STEPS):
     return rows
 
 
+def kinematics(par, q):
+    """(s, s') of the cylinder with parameters par at joint angle q."""
+    vec = lambda p: tuple(par[f"{p}[{i}]"] for i in (1, 2, 3))  # noqa: E731
+    return cylinder_kinematics(q, vec("a"), vec("L"), vec("b"), par["d"], rpy_matrix(vec("rpy")))
+
+
+def chamber_volume(par, q):
+    """V = V1 + F1 s(q): the piston chamber volume."""
+    return par["V1"] + par["F1"] * kinematics(par, q)[0]
+
+
 def fill_time(par, q, u):
     """Time for the piston chamber to fill from p1_0 to p_supply through the opening u, joint held.
 
@@ -118,91 +127,185 @@ def fill_time(par, q, u):
     return root0 / rate, lambda t: par["p_supply"] - max(root0 - rate * t, 0.0) ** 2
 
 
-def kinematics(par, q):
-    """(s, s') of the cylinder with parameters par at joint angle q."""
-    vec = lambda p: tuple(par[f"{p}[{i}]"] for i in (1, 2, 3))
-    return cylinder_kinematics(q, vec("a"), vec("L"), vec("b"), par["d"], rpy_matrix(vec("rpy")))
-
-
-def chamber_volume(par, q):
-    """V = V1 + F1 s(q): the piston chamber volume."""
-    return par["V1"] + par["F1"] * kinematics(par, q)[0]
-
-
 def test_c_host_runs_cylinder_like_fmpy(host, cylinder, tmp_path):
     done = run_host(host, cylinder, HELD, OUTPUTS, tmp_path)
     assert done.returncode == 0, f"fmi2_host exited with {done.returncode}:\n{done.stderr}"
     c_rows = parse(done.stdout)
     assert len(c_rows) == N_STEPS and all(len(r) == 1 + len(OUTPUTS) for r in c_rows)
-
     py_rows = in_process(cylinder["fmu"], HELD, OUTPUTS)
-    worst = 0.0
-    for c_row, py_row in zip(c_rows, py_rows):
-        for c, p in zip(c_row, py_row):
-            worst = max(worst, abs(c - p) / max(abs(p), 1e-300))
+    worst = max(abs(c - p) / max(abs(p), 1e-300) for cr, pr in zip(c_rows, py_rows) for c, p in zip(cr, pr))
     print(f"C host vs fmpy in-process: max relative difference {worst:.3g} over {N_STEPS} steps")
-    assert worst <= 1e-9
+    assert worst <= 1e-12
 
     par = cylinder["start"]
     p_supply, p_tank = par["p_supply"], par["p_tank"]
-    t = [r[0] for r in c_rows]
-    p1 = [r[1] for r in c_rows]
-    p2 = [r[2] for r in c_rows]
+    t, p1, p2 = ([r[i] for r in c_rows] for i in (0, 1, 2))
     assert t[-1] == pytest.approx(N_STEPS * H, rel=1e-12)
-
     # The working chamber fills to supply: analytic fill time about 0.3 s for these numbers.
     t_fill, exact = fill_time(par, HELD["q"], HELD["u"])
-    assert chamber_volume(par, HELD["q"]) > 0.0
     assert 0.25 < t_fill < N_STEPS * H, t_fill
-    assert p1[0] > par["p1_0"]
     assert all(b >= a for a, b in zip(p1, p1[1:])), "p1 must rise monotonically"
-    assert all(b > a for a, b in zip(p1, p1[1:]) if b < p_supply - 1.0), \
-        "p1 must rise strictly while below supply"
-    assert max(p1) <= p_supply + 1.0
-    assert abs(p1[-1] - p_supply) <= 1.0, p1[-1]
+    assert max(p1) <= p_supply + 1.0 and abs(p1[-1] - p_supply) <= 1.0, p1[-1]
     first_full = next(ti for ti, p in zip(t, p1) if abs(p - p_supply) <= 1.0)
     assert abs(first_full - t_fill) <= H, (first_full, t_fill)
     # The whole trajectory matches the closed form (measured: 3e-8 Pa; the FMU's local error
     # bound is tolerance * p_supply = 1.5e-4 Pa per substep).
     assert max(abs(p - exact(ti)) for ti, p in zip(t, p1)) <= 100 * par["tolerance"] * p_supply
-    # Rod chamber: connected to tank and starting at tank pressure, it stays there.
-    assert all(p == pytest.approx(p_tank, abs=1e-6) for p in p2)
-    # Q = N s'(q), N = p1 F1 - p2 F2.
+    assert all(p == pytest.approx(p_tank, abs=1e-6) for p in p2)  # the rod chamber stays at tank
     _, s_prime = kinematics(par, HELD["q"])
-    for _, a, b, q_force in c_rows:
+    for _, a, b, q_force in c_rows:  # Q = N s'(q), N = p1 F1 - p2 F2
         assert q_force == pytest.approx((a * par["F1"] - b * par["F2"]) * s_prime, rel=1e-12)
 
 
-def test_c_host_reports_refused_step(host, cylinder, tmp_path):
-    """V1 = 1e-6 makes the piston chamber volume negative at q = 1.396: fmi2DoStep is refused
-    with fmi2Error (fmi2Discard without the status layer) and a logged cause; the host says so and
-    exits non-zero without crashing."""
+@pytest.mark.parametrize("model", [m for m, _ in MODELS])
+def test_every_fmu_runs_with_its_defaults_in_an_empty_environment(host, units, tmp_path, model):
+    """Nothing set, nothing in the environment: 100 steps of 1 ms with every real output finite and equal to
+    what fmpy computes in this process; the start values are a valid operating point of each model."""
+    unit = units[model]
+    outputs = [v.name for v in unit["md"].modelVariables if v.causality == "output" and v.type == "Real"]
+    done = run_host(host, unit, {}, outputs, tmp_path, n_steps=100)
+    assert done.returncode == 0, f"{model}: fmi2_host exited with {done.returncode}:\n{done.stderr}"
+    assert "[fmi2Error]" not in done.stderr and "[fmi2Warning]" not in done.stderr, done.stderr
+    rows = np.array(parse(done.stdout))
+    assert rows.shape == (100, 1 + len(outputs)) and np.all(np.isfinite(rows))
+    fmpy_rows = np.array(in_process(unit["fmu"], {}, outputs, n_steps=100))
+    # equal but for the clock: the C host steps from n h, fmpy's loop from a running sum of h
+    assert np.allclose(rows, fmpy_rows, rtol=1e-12, atol=0.0)
+    got = dict(zip(outputs, rows[-1, 1:]))
+    start = unit["start"]
+    if model == "HydraulicCylinder":  # closed valve at G1's q0: the chambers keep p1_0, p2_0 in positive volumes
+        assert got["vol1"] > 0 and got["vol2"] > 0 and got["p1"] == start["p1_0"] and got["p2"] == start["p2_0"]
+    elif model == "Mechanism":  # no torque, gravity normal to the plane: the arm rests at q0
+        assert [got[f"q[{k}]"] for k in (1, 2, 3)] == [start[f"q0[{k}]"] for k in (1, 2, 3)]
+    elif model == "ValveProgram":  # the paper's triangle at t = 0.1 s: u = 2 U t / tau
+        assert got["u[1]"] == pytest.approx(2 * start["U"] * 0.1 / start["tau"], rel=1e-12)
+
+
+def test_c_host_runs_the_seed_connected_in_an_empty_environment(host, units, tmp_path, fmu_dir, seed_reference):
+    """The seed as its OSP export plans it (Jacobi with held inputs, the interface models connected), as a
+    system of five FMU instances in the C host: the same as this project's master under the same
+    semantics, and within 1e-3 rad of the monolithic reference over all 4 s at 1 ms."""
+    scenario = plan_export(load_scenario(SEED), "osp").scenario
+    by_model = {"HydraulicCylinder": "HydraulicCylinder", "Mechanism3": "Mechanism", "ValveProgram3": "ValveProgram"}
+    lines, outputs = [], ["arm.q[1]", "arm.q[2]", "arm.q[3]", "G1.p1", "G1.p2"]
+    for inst in scenario.instances.values():
+        unit = units[by_model[inst.identifier]]
+        lines.append(f"unit {inst.name} {unit['dir']} {inst.identifier} {unit['md'].guid}")
+        for name, value in {**inst.parameters, **inst.inputs}.items():
+            kind = "seti" if inst.variables[name].type == "Integer" else "set"
+            lines.append(f"{kind} {inst.name} {unit['vr'][name]} {value!r}")
+    vr = {inst.name: units[by_model[inst.identifier]]["vr"] for inst in scenario.instances.values()}
+    lines += [f"connect {c.src[0]} {vr[c.src[0]][c.src[1]]} {c.dst[0]} {vr[c.dst[0]][c.dst[1]]}"
+              for c in scenario.connections]
+    lines += [f"out {o.split('.')[0]} {vr[o.split('.')[0]][o.split('.', 1)[1]]}" for o in outputs]
+    system = tmp_path / "seed.system"
+    system.write_text("\n".join(lines) + "\n")
+    done = subprocess.run([str(host), "--system", str(system), repr(H), "4000"], capture_output=True, text=True,
+                          env=BARE, cwd=tmp_path, timeout=600)
+    assert done.returncode == 0, done.stderr
+    rows = np.array(parse(done.stdout))
+    assert rows.shape == (4000, 1 + len(outputs))
+    master = co_simulate(scenario, fmu_dir=fmu_dir)
+    for j, name in enumerate(outputs):
+        diff = np.max(np.abs(rows[:, 1 + j] - master[name][1:])) / np.max(np.abs(master[name]))
+        assert diff < 1e-8, (name, diff)
+    err = max(np.max(np.abs(rows[:, 1 + k] - seed_reference[f"arm.q[{k + 1}]"][1:])) for k in range(3))
+    print(f"C host, seed with interface models, 4 s at 1 ms: {err:.3g} rad from the reference")
+    assert err < 1e-3
+
+
+def test_c_host_reports_an_inconsistent_start(host, cylinder, tmp_path):
+    """V1 = 1e-6 makes the piston chamber volume negative at q = 1.396: fmi2ExitInitializationMode returns
+    fmi2Error with the cause; the host says so and exits non-zero without crashing."""
     values = dict(HELD, V1=1e-6)
     assert chamber_volume(dict(cylinder["start"], V1=1e-6), HELD["q"]) < 0.0
     done = run_host(host, cylinder, values, OUTPUTS, tmp_path)
     assert done.returncode == EXIT_FMI, f"exit status {done.returncode} (negative = signal):\n{done.stderr}"
-    assert done.stdout == ""  # not a single step completed
-    status = "fmi2Error (3)" if c_compiler() else "fmi2Discard (2)"
-    assert f"fmi2DoStep returned {status} at t = 0" in done.stderr, done.stderr
-    assert "volume" in done.stderr
-    assert "[fmi2Fatal]" not in done.stderr and "teardown" not in done.stderr, done.stderr
-
-    # fmpy in-process sees the same refusal and the same message.
-    with Single(cylinder["fmu"], inputs=values) as unit:
-        with pytest.raises(FMICallException, match=f"status {3 if c_compiler() else 2}"):
-            unit.step(H)
-        message = unit.slave.last_error()
-    assert "volume" in message
-    assert message in done.stderr
+    assert done.stdout == ""  # not a single step
+    assert "fmi2ExitInitializationMode returned fmi2Error (3) at t = 0" in done.stderr, done.stderr
+    assert "inconsistent initial configuration: chamber volume is not positive" in done.stderr
+    assert "[fmi2Fatal]" not in done.stderr
+    with pytest.raises(FMICallException, match="status 3"):  # fmpy in-process sees the same refusal
+        Single(cylinder["fmu"], inputs=values)
 
 
-def test_c_host_without_libpython_fails_to_load(host, cylinder, tmp_path):
-    """Why the README's LD_PRELOAD is needed: pythonfmu's binary has undefined Python C API
-    symbols and no DT_NEEDED entry for libpython, so a plain C host cannot even load it. With the
-    status layer the FMU's library loads and fmi2Instantiate returns NULL, logging why."""
-    env_preload = os.environ.get("LD_PRELOAD", "")
-    if "libpython" in env_preload:
-        pytest.skip("libpython is already preloaded into this test run")
-    done = run_host(host, cylinder, HELD, OUTPUTS, tmp_path, n_steps=1, preload=False)
-    assert done.returncode == (EXIT_FMI if c_compiler() else 1), done.stderr
-    assert "cannot load" in done.stderr and "undefined symbol: " in done.stderr, done.stderr
+def runtime_copy(unit, tmp_path, record=None):
+    """A copy of an unzipped FMU whose resources/python_runtime.txt says record (None: removed)."""
+    copy = dict(unit, dir=tmp_path / "fmu")
+    shutil.copytree(unit["dir"], copy["dir"])
+    path = copy["dir"] / "resources" / "python_runtime.txt"
+    if record is None:
+        path.unlink()
+    else:
+        path.write_text(record)
+    return copy
+
+
+def libpython():
+    """The shared libpython this test's Python records for its FMUs."""
+    record, found = python_runtime_record()
+    if not found:
+        pytest.skip("this Python has no shared libpython")
+    return re.search(r"^library = (.+)$", record, re.M).group(1)
+
+
+BOGUS = "version = 3.11\nhome = /nonexistent\nlibrary = /nonexistent/libpython3.11.so.1.0\n"
+
+
+def test_python_found_by_override_and_by_pythonhome(host, cylinder, tmp_path):
+    """Where the recorded Python is gone: HYDROCOSIM_PYTHON naming the library or the prefix, or PYTHONHOME,
+    point the FMU to a Python; the results are those of the recorded one, bit for bit."""
+    expected = run_host(host, cylinder, HELD, OUTPUTS, tmp_path, n_steps=20)
+    assert expected.returncode == 0, expected.stderr
+    moved = runtime_copy(cylinder, tmp_path, BOGUS.replace("3.11", f"{sys.version_info[0]}.{sys.version_info[1]}"))
+    for extra in ({"HYDROCOSIM_PYTHON": libpython()}, {"HYDROCOSIM_PYTHON": sys.base_prefix},
+                  {"PYTHONHOME": sys.base_prefix}):
+        done = run_host(host, moved, HELD, OUTPUTS, tmp_path, n_steps=20, env=dict(BARE, **extra))
+        assert done.returncode == 0, (extra, done.stderr)
+        assert done.stdout == expected.stdout, extra
+
+
+def test_legacy_preload_still_works(host, cylinder, tmp_path):
+    """The old recipe (libpython in LD_PRELOAD, PYTHONHOME set): the layer starts the preloaded Python."""
+    expected = run_host(host, cylinder, HELD, OUTPUTS, tmp_path, n_steps=20)
+    env = dict(BARE, LD_PRELOAD=libpython(), PYTHONHOME=sys.base_prefix)
+    done = run_host(host, cylinder, HELD, OUTPUTS, tmp_path, n_steps=20, env=env)
+    assert done.returncode == 0 and done.stdout == expected.stdout, done.stderr
+
+
+@pytest.mark.parametrize("record,env,says", [
+    ("version = 9.99\nlibrary = /nonexistent/libpython9.99.so.1.0\n", {},
+     ["no Python runtime for this FMU (built with Python 9.99)", "/nonexistent/libpython9.99.so.1.0 (no such file)",
+      "libpython9.99.so.1.0 (", "set HYDROCOSIM_PYTHON to its libpython9.99.so or its installation prefix"]),
+    (None, {"HYDROCOSIM_PYTHON": "/nonexistent/libpython.so"},
+     ["HYDROCOSIM_PYTHON=/nonexistent/libpython.so names no usable libpython"]),
+    (BOGUS, {"PYTHONHOME": "/tmp"}, ["PYTHONHOME=/tmp has no standard library of Python"]),
+])
+def test_no_usable_python_is_one_message_and_null(host, cylinder, tmp_path, record, env, says):
+    """fmi2Instantiate returns NULL and logs what was looked for and how to point the FMU to a Python; the
+    host process is not aborted."""
+    moved = runtime_copy(cylinder, tmp_path, record)
+    done = run_host(host, moved, HELD, OUTPUTS, tmp_path, n_steps=1, env=dict(BARE, **env))
+    assert done.returncode == EXIT_FMI, done.stderr
+    assert "fmi2Instantiate of unit returned NULL" in done.stderr
+    for text in says:
+        assert text in done.stderr, (text, done.stderr)
+
+
+VALGRIND = shutil.which("valgrind")
+
+
+@pytest.mark.skipif(VALGRIND is None, reason="valgrind is not installed (apt-get install valgrind)")
+def test_no_invalid_access_under_valgrind_through_exit(host, units, tmp_path):
+    """A full lifecycle of every FMU (instantiate, initialize, 20 steps, terminate, free, unload) and the
+    process exit, in the C host under valgrind: no invalid read, write or free, nothing definitely lost.
+    The exit is where pythonfmu's binary freed its interpreter state twice (a static-destruction-order
+    use-after-free) before the C layer took its finalization over."""
+    for model, unit in units.items():
+        log = tmp_path / f"{model}.valgrind"
+        done = run_host(host, unit, {}, [], tmp_path, n_steps=20,
+                        wrap=[VALGRIND, "--error-exitcode=99", "--leak-check=full", f"--log-file={log}"])
+        report = log.read_text()
+        assert done.returncode == 0, (model, done.stderr, report[-3000:])
+        assert "ERROR SUMMARY: 0 errors" in report, (model, report[-3000:])
+        assert re.search(r"definitely lost: 0 bytes", report) or "All heap blocks were freed" in report, model

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 from scipy.optimize import brentq
 
 from fmu_helpers import Single, one_link_arm
@@ -328,15 +329,20 @@ def test_inconsistent_feature_parameters_are_refused(tmp_path, capsys, par, key)
 
 
 def test_dead_volume_floors_the_chamber_volumes(cylinder):
-    """A small rod chamber (V2 = 1e-5 m3) held at q = 3 rad, where V2 - F2 s < 0: without a dead volume the
-    step is refused, with V_dead the chamber keeps V_dead and the steps go on with finite pressures."""
+    """A small rod chamber (V2 = 1e-5 m3) at q = 3 rad, where V2 - F2 s < 0: without a dead volume the
+    configuration is refused (at initialization, and at a step after the joint moved there), with V_dead the
+    chamber keeps V_dead and the steps go on with finite pressures."""
     from hydrocosim.physics import chambers
     small = {"V2": 1e-5}
-    with Single(cylinder, parameters=small, inputs=dict(HELD, q=3.0)) as cyl:
+    with pytest.raises(FMICallException, match="status 3"):
+        Single(cylinder, parameters=small, inputs=dict(HELD, q=3.0))
+    with Single(cylinder, parameters=small, inputs=HELD) as cyl:
+        cyl.set({"q": 3.0})
         s = cyl.get("s")
         assert SPEC["V1"] + SPEC["F1"] * s > 0 and 1e-5 - SPEC["F2"] * s < 0
-        with pytest.raises(Exception):
+        with pytest.raises(FMICallException, match="status 3"):
             cyl.step(1e-3)
+        assert "volume is not positive" in cyl.slave.last_error()
     par = dict(SPEC, V2=1e-5, V_dead=2e-6)
     assert chambers.volumes(s, par)[1] == 2e-6 and chambers.volumes(0.0, par) == (SPEC["V1"], 1e-5)
     out = run_held(cylinder, dict(small, V_dead=2e-6, tolerance=1e-8), {"q": 3.0}, 1e-3, 3, ["vol2", "p2"])

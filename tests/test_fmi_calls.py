@@ -87,10 +87,11 @@ def refused(call):
 
 @needs_layer
 def test_every_fmu_has_the_status_layer_and_it_compiles_cleanly(tmp_path, fmu_dir):
-    """The Linux binary is fmi2_functions.c, pythonfmu's beside it; the source is warning-free."""
+    """The Linux binary is fmi2_functions.c with python_runtime.c, pythonfmu's beside it; the sources are
+    warning-free."""
+    sources = [str(fmu_source_dir() / name) for name in STATUS_LAYER if name.endswith(".c")]
     cmd = [*c_compiler().split(), "-std=c99", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
-           f"-I{fmpy.__path__[0]}/c-code", "-o", str(tmp_path / "layer.so"), str(fmu_source_dir() / STATUS_LAYER),
-           "-ldl", "-lpthread"]
+           f"-I{fmpy.__path__[0]}/c-code", "-o", str(tmp_path / "layer.so"), *sources, "-ldl", "-lpthread"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     with zipfile.ZipFile(build_fmu("HydraulicCylinder", None, fmu_dir)) as z:

@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 
 from fmu_helpers import Single
 from hydrocosim.build import build_fmu
+from hydrocosim.fmi2 import FmuArchive, Slave
 from hydrocosim.physics import dynamics as dyn
 from hydrocosim.physics import kinematics as kin
 
@@ -137,14 +138,37 @@ def test_cylinder_interface_stiffness_predicts_Q_across_a_step(fmu_dir):
 
 def test_cylinder_refuses_a_step_it_cannot_complete(fmu_dir):
     path = build_fmu("HydraulicCylinder", None, fmu_dir)
-    with Single(path, parameters={"V1": 1e-6}, inputs={"q": 1.396, "qd": 0.0, "u": 0.0}, name="G9") as cyl:
+    with Single(path, inputs={"q": 1.396, "qd": 0.0, "u": 0.0}, name="G9") as cyl:
         p_before = cyl.get("p1")
+        cyl.set({"q": 0.4})  # the piston chamber volume V1 + F1 s(0.4) is negative
         with pytest.raises(FMICallException) as info:
             cyl.step(1e-3)
-        assert "discard" in str(info.value) or "error" in str(info.value)
+        assert info.value.status == 3
         message = cyl.slave.last_error()
-        assert "G9" in message and "t = 0" in message and "volume" in message
+        assert "G9" in message and "t = 0" in message and "volume" in message and "q = 0.4 rad" in message
         assert cyl.get("p1") == p_before and math.isfinite(cyl.get("Q"))
+
+
+def test_inconsistent_initial_configuration_is_refused_at_initialization(fmu_dir):
+    """A chamber volume that is not positive, or coinciding hinges, at the initial joint angle: the error
+    comes from fmi2ExitInitializationMode, naming the cause, not from the first step."""
+    path = build_fmu("HydraulicCylinder", None, fmu_dir)
+    for values, cause in (({"V1": 1e-6}, "chamber volume is not positive"), ({"q": 0.0}, "hinges coincide")):
+        log = []
+        archive = FmuArchive(path)
+        slave = Slave(archive, "G7", log=log)
+        try:
+            slave.enter_initialization(0.0, None)
+            slave.set_real(slave.vr(list(values)), list(values.values()))
+            with pytest.raises(FMICallException) as info:
+                slave.exit_initialization()
+            assert info.value.status == 3
+            assert "inconsistent initial configuration" in slave.last_error() and cause in slave.last_error()
+        finally:
+            slave.free()
+            archive.close()
+
+
     with Single(path, inputs={"q": 1.396, "qd": 0.0, "u": 0.0}, name="G8") as cyl:
         cyl.set({"qd": float("nan")})
         with pytest.raises(FMICallException):

@@ -1,4 +1,4 @@
-"""Valve flows and chamber pressures (paper eqs. 4, 5 with the signs of MODEL.md).
+"""Valve flows and chamber pressures (paper eqs. 4, 5 with the signs of docs/model.md).
 
 References are independent: the orifice law written out here, residuals of the implicit stage,
 exact solutions of trivial cases and scipy's Radau integrator.

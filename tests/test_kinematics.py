@@ -1,4 +1,4 @@
-"""Cylinder kinematics (paper eqs. 1, 2, 6 with the signs of MODEL.md).
+"""Cylinder kinematics (paper eqs. 1, 2, 6 with the signs of docs/model.md).
 
 Every check compares the code with an independent quantity: a central finite difference of
 the rod displacement, a closed form of the planar geometry, or the virtual-work identity.

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import warnings
 import zipfile
@@ -66,7 +67,8 @@ def _stage(model, size, stage):
     shutil.copy2(src / f"{COMMON}.py", stage)
     module = f"hydrocosim_fmu_{Path(SCRIPTS[model]).stem}"
     shutil.copy2(src / SCRIPTS[model], stage / f"{module}.py")
-    files = [pkg, stage / f"{COMMON}.py", stage / f"{module}.py"]
+    files = [pkg, stage / f"{COMMON}.py", stage / f"{module}.py", stage / RUNTIME_FILE]
+    (stage / RUNTIME_FILE).write_text(python_runtime_record()[0])
     identifier = interfaces.model_identifier(model, size)
     if size is not None:  # the build-time size: a subclass in a module of its own
         sized = f"{module}{size}"
@@ -90,8 +92,31 @@ def _stage(model, size, stage):
     return script, files
 
 
-STATUS_LAYER = "fmi2_functions.c"
+STATUS_LAYER = ("fmi2_functions.c", "python_runtime.c", "python_runtime.h")
 LINUX_BINARIES = "binaries/linux64"
+RUNTIME_FILE = "python_runtime.txt"
+
+
+def python_runtime_record():
+    """resources/python_runtime.txt: where the FMU's C layer looks first for the Python that built it, in a
+    host with no Python in it (the shared libpython and the installation's home)."""
+    version = f"{sys.version_info[0]}.{sys.version_info[1]}"
+    names = [sysconfig.get_config_var(k) for k in ("INSTSONAME", "LDLIBRARY")]
+    dirs = [sysconfig.get_config_var("LIBDIR"), os.path.join(sys.base_prefix, "lib")]
+    multiarch = sysconfig.get_config_var("MULTIARCH")
+    if multiarch:
+        dirs.append(os.path.join(sysconfig.get_config_var("LIBDIR") or "", multiarch))
+    libraries = []
+    for d in dirs:
+        for name in names:
+            path = os.path.join(d or "", name or "")
+            if name and name.endswith((".so", ".so.1.0")) and os.path.isfile(path) and \
+                    os.path.realpath(path) not in map(os.path.realpath, libraries):
+                libraries.append(path)
+    lines = ["# the Python that built this FMU (hydrocosim.build); the FMU's C layer loads it in a host that",
+             "# has no Python in it. Other places it looks: $HYDROCOSIM_PYTHON, $PYTHONHOME, the soname.",
+             f"version = {version}", f"home = {sys.base_prefix}"] + [f"library = {p}" for p in libraries]
+    return "\n".join(lines) + "\n", bool(libraries)
 
 
 def c_compiler():
@@ -103,11 +128,14 @@ def c_compiler():
 
 def _layer_key():
     """What the compiled status layer depends on: its source and the compiler."""
-    return hashlib.sha256((fmu_source_dir() / STATUS_LAYER).read_bytes() + str(c_compiler()).encode()).hexdigest()
+    h = hashlib.sha256(str(c_compiler()).encode())
+    for name in STATUS_LAYER:
+        h.update((fmu_source_dir() / name).read_bytes())
+    return h.hexdigest()
 
 
 def _compile_status_layer(out_dir):
-    """fmu_src/fmi2_functions.c compiled against fmpy's FMI 2.0 headers, once per source and compiler
+    """fmu_src/fmi2_functions.c and python_runtime.c compiled against fmpy's FMI 2.0 headers, once per source and compiler
     (kept in out_dir); its path, or None without a compiler."""
     compiler = c_compiler()
     if compiler is None:
@@ -121,10 +149,10 @@ def _compile_status_layer(out_dir):
     partial = out.with_suffix(".part")
     cmd = [*compiler.split(), "-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra",
            f"-I{Path(fmpy.__file__).resolve().parent / 'c-code'}", "-o", str(partial),
-           str(fmu_source_dir() / STATUS_LAYER), "-ldl", "-lpthread"]
+           *(str(fmu_source_dir() / name) for name in STATUS_LAYER if name.endswith(".c")), "-ldl", "-lpthread"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
-        raise RuntimeError(f"compiling fmu_src/{STATUS_LAYER} failed:\n{' '.join(cmd)}\n{done.stderr}")
+        raise RuntimeError(f"compiling fmu_src/{STATUS_LAYER[0]} failed:\n{' '.join(cmd)}\n{done.stderr}")
     partial.replace(out)
     return out
 
@@ -147,7 +175,7 @@ def _insert_status_layer(fmu, identifier, layer):
 def _digest(stage, model, size):
     h = hashlib.sha256(f"{model}:{size}:pythonfmu {pythonfmu.__version__}".encode())
     h.update(_layer_key().encode())
-    for f in sorted(p for p in stage.rglob("*.py") if "__pycache__" not in p.parts):
+    for f in sorted(p for p in stage.rglob("*") if p.suffix in (".py", ".txt") and "__pycache__" not in p.parts):
         h.update(str(f.relative_to(stage)).encode())
         h.update(f.read_bytes())
     return h.hexdigest()

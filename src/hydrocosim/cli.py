@@ -66,9 +66,8 @@ def _parser():
     exp.add_argument("--out", required=True, help="output folder (osp) or file (ssp, container)")
     exp.add_argument("--step", type=_positive, help="communication step, s")
     exp.add_argument("--stop", type=_positive, help="stop time, s")
-    exp.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"])
-    exp.add_argument("--extrapolation", type=int, choices=[0, 1, 2])
-    exp.add_argument("--propagation", choices=["feedthrough", "after-step"])
+    exp.add_argument("--no-interface-models", action="store_true",
+                     help="do not connect the interface models across cylinder-joint bonds")
     exp.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
     swp = sub.add_parser("sweep", help="run the parameter study declared in a scenario's [study] table on Dask")
     swp.add_argument("scenario", help="scenario TOML file with a [study] table")
@@ -162,10 +161,11 @@ def cmd_reference(args):
 def cmd_export(args):
     from . import export
     from .scenario import load_scenario
-    scenario = load_scenario(args.scenario, step=args.step, stop_time=args.stop, algorithm=args.algorithm,
-                             extrapolation=args.extrapolation, propagation=args.propagation)
-    writer = {"osp": export.export_osp, "ssp": export.export_ssp, "container": export.export_container}
-    print(f"wrote {writer[args.target](scenario, args.out, fmu_dir=args.fmu_dir)}")
+    scenario = load_scenario(args.scenario, step=args.step, stop_time=args.stop)
+    path, note = export.export(scenario, args.target, args.out, fmu_dir=args.fmu_dir,
+                               interface_models=not args.no_interface_models)
+    print(note)
+    print(f"wrote {path}")
     return 0
 
 

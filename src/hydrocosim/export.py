@@ -5,9 +5,13 @@
   values and the FMUs under `resources/`;
 - container: one FMU for the whole system, packed with fmpy's container FMU.
 
-The hosts run fixed-step Jacobi with held inputs; a scenario that asks for anything else is refused
-(InputError naming the key and the target) rather than written to simulate something else.
+These hosts step every unit from the same communication point with its inputs held over the step
+(fixed-step Jacobi, zero-order hold); libcosim and SSP runners read outputs right after the step, the
+container passes them on in feedthrough order. An export therefore takes those semantics itself, says so
+in one line (ExportPlan.note), and where the scenario has cylinder-joint power bonds connects the interface
+models across them, which make held-input coupling stable on this stiff system.
 """
+import dataclasses
 import shutil
 import tempfile
 import uuid
@@ -18,30 +22,65 @@ from xml.dom.minidom import parseString
 
 from .build import DEFAULT_FMU_DIR, build_fmu
 from .errors import InputError
-from .simulation import propagation_levels
+from .scenario import Connection
+from .simulation import power_bonds, propagation_levels
 
-# what each target's master does at a communication point
-TARGET_PROPAGATION = {"osp": "after-step", "ssp": "after-step", "container": "feedthrough"}
+# the host of each target and what its master does at a communication point
+TARGETS = {"osp": ("libcosim", "after-step"), "ssp": ("SSP runners (libcosim)", "after-step"),
+           "container": ("fmpy's container FMU", "feedthrough")}
+# across a cylinder-joint bond: (cylinder output, arm input) and (arm output, cylinder input), j the joint
+INTERFACE_MODELS = ((("dQ_dq", "K[{j}]"), ("dQ_dqd", "D[{j}]"), ("dQ_dt", "dQdt[{j}]")),
+                    (("Minv[{j}]", "Minv"), ("qdd_free[{j}]", "qdd_free")))
 
 
-def check_expressible(scenario, target):
-    """Refuse settings the target has no element for."""
+def interface_connections(scenario):
+    """The connections that add the interface models across every cylinder-joint power bond, where the
+    input they feed is neither connected nor set."""
+    taken = {c.dst for c in scenario.connections} | {(i.name, k) for i in scenario.instances.values() for k in i.inputs}
+    out = []
+    for effort, _ in power_bonds(scenario):
+        cyl, arm = scenario.connections[effort].src[0], scenario.connections[effort].dst[0]
+        j = scenario.connections[effort].dst[1][len("Q["):-1]
+        to_arm, to_cyl = INTERFACE_MODELS
+        pairs = [((cyl, o), (arm, i.format(j=j))) for o, i in to_arm] + \
+                [((arm, o.format(j=j)), (cyl, i)) for o, i in to_cyl]
+        for src, dst in pairs:
+            known = src[1] in scenario.instances[src[0]].variables and dst[1] in scenario.instances[dst[0]].variables
+            if known and dst not in taken:
+                out.append(Connection(src, dst))
+    return out
+
+
+@dataclasses.dataclass
+class ExportPlan:
+    scenario: object  # the scenario as the host will run it
+    note: str         # one line: what the host does and what the export changed
+
+
+def plan_export(scenario, target, interface_models=True):
+    """The scenario under the target host's semantics, with interface models unless told otherwise."""
+    host, propagation = TARGETS[target]
     st = scenario.settings
-    where = f"{scenario.path}: simulation"
-    if st.algorithm != "jacobi":
-        raise InputError(f"{where}.algorithm: {target} runs fixed-step Jacobi only, the scenario asks for "
-                         f"{st.algorithm!r} (use --algorithm jacobi)")
-    for key in ("adaptive", "energy_correction"):
-        if getattr(st, key):
-            raise InputError(f"{where}.{key}: {target} has no element for it; the scenario asks for it")
-    if st.extrapolation != 0:
-        raise InputError(f"{where}.extrapolation: {target} holds inputs constant (order 0), the scenario asks "
-                         f"for order {st.extrapolation} (use --extrapolation 0)")
-    if st.propagation != TARGET_PROPAGATION[target]:
-        raise InputError(f"{where}.propagation: {target} propagates outputs {TARGET_PROPAGATION[target]!r}, the "
-                         f"scenario asks for {st.propagation!r} (use --propagation {TARGET_PROPAGATION[target]})")
     if st.start_time != 0.0 and target == "container":
-        raise InputError(f"{where}.start_time: {target} starts at t = 0")
+        raise InputError(f"{scenario.path}: simulation.start_time: {target} starts at t = 0")
+    dropped = [f"{k} {getattr(st, k)!r}" for k, v in (("algorithm", "jacobi"), ("extrapolation", 0),
+                                                       ("propagation", propagation)) if getattr(st, k) != v]
+    dropped += [k for k in ("adaptive", "energy_correction") if getattr(st, k)]
+    added = interface_connections(scenario) if interface_models else []
+    settings = dataclasses.replace(st, algorithm="jacobi", extrapolation=0, propagation=propagation,
+                                   adaptive=False, energy_correction=False)
+    hosted = dataclasses.replace(scenario, settings=settings, connections=scenario.connections + added)
+    note = (f"{target}: {host} steps every unit at a fixed {st.step:g} s with inputs held (Jacobi, "
+            f"extrapolation 0), outputs {propagation}")
+    if dropped:
+        note += f"; not exported: {', '.join(dropped)}"
+    bonds = len(power_bonds(scenario))
+    if added:
+        note += f"; interface models connected across {bonds} cylinder-joint bond(s) ({len(added)} connections; " \
+                f"--no-interface-models leaves them out)"
+    elif bonds and not interface_models:
+        note += "; no interface models: held-input coupling of the bonds may diverge (see docs/exports.md)"
+    return ExportPlan(hosted, note)
 
 
 def _fmu_files(scenario, fmu_dir):
@@ -72,9 +111,16 @@ def _ordered_connections(scenario):
     return [scenario.connections[i] for level in propagation_levels(scenario) for i in level]
 
 
+def export(scenario, target, out, fmu_dir=DEFAULT_FMU_DIR, interface_models=True):
+    """Export the scenario for the target's host; returns (path written, the plan's one-line note)."""
+    plan = plan_export(scenario, target, interface_models)
+    writer = {"osp": export_osp, "ssp": export_ssp, "container": export_container}[target]
+    return writer(plan.scenario, out, fmu_dir=fmu_dir), plan.note
+
+
 def export_osp(scenario, out_dir, fmu_dir=DEFAULT_FMU_DIR):
-    """Write out_dir/OspSystemStructure.xml and the FMUs it names; returns the XML's path."""
-    check_expressible(scenario, "osp")
+    """Write out_dir/OspSystemStructure.xml and the FMUs it names for a scenario as plan_export gives it;
+    returns the XML's path."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = _fmu_files(scenario, fmu_dir)
@@ -111,8 +157,7 @@ SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 
 
 def export_ssp(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
-    """Write an SSP 1.0 archive; returns its path."""
-    check_expressible(scenario, "ssp")
+    """Write an SSP 1.0 archive for a scenario as plan_export gives it; returns its path."""
     out_file = Path(out_file)
     files = _fmu_files(scenario, fmu_dir)
     name = scenario.path.stem
@@ -172,7 +217,8 @@ def ssp_parameter_set(ssp_file):
 
 
 def export_container(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
-    """Pack the coupled system as one FMI 2.0 co-simulation FMU with fmpy's container; returns its path.
+    """Pack the coupled system (a scenario as plan_export gives it) as one FMI 2.0 co-simulation FMU with
+    fmpy's container; returns its path.
 
     Every recorded variable becomes an output named '<instance>.<variable>', every parameter the scenario
     sets a parameter of the same name; connections are listed in feedthrough order.
@@ -184,7 +230,6 @@ def export_container(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
     from fmpy.container_fmu.config import Component, Connection
     from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable, Unknown
 
-    check_expressible(scenario, "container")
     out_file = Path(out_file)
     files = _fmu_files(scenario, fmu_dir)
     st = scenario.settings

@@ -24,6 +24,7 @@ UNITS = {
 }
 
 POSITIVE, NONNEGATIVE, FINITE = "positive", "non-negative", "finite"
+PAPER_Q0 = (1.396, -0.524, -1.222)  # the example's initial joint angles, rad
 
 
 class Var:
@@ -178,7 +179,8 @@ def cylinder_variables():
         ]
         + cylinder_feature_variables()
         + [
-            Var("q", "input", "rad", "joint angle q_k"),
+            Var("q", "input", "rad", "joint angle q_k (start: the example's q_1, where G1's default geometry holds)",
+                PAPER_Q0[0]),
             Var("qd", "input", "rad/s", "joint rate dq_k/dt"),
             Var("u", "input", "m2", "signed valve opening: > 0 supply to piston chamber, < 0 to rod chamber"),
             Var("qdd_free", "input", "rad/s2", "joint acceleration without this actuator's force, for the joint "
@@ -215,7 +217,6 @@ def cylinder_variables():
 
 
 PAPER_LINK = {"L": (0.8, 0.0, 0.0), "m": 6.0, "c": (0.4, 0.0, 0.0), "I": 0.32}
-PAPER_Q0 = (1.396, -0.524, -1.222)
 
 
 def mechanism_variables(n):

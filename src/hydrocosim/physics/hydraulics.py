@@ -1,4 +1,4 @@
-"""Chamber flow balance of a valve-controlled cylinder (paper eqs. 4, 5 with MODEL.md signs).
+"""Chamber flow balance of a valve-controlled cylinder (paper eqs. 4, 5 with the signs of docs/model.md).
 
 Index 1 is the piston (cap) chamber, index 2 the rod chamber. One 4/3 valve with a signed
 opening u covers both of the paper's cases: u > 0 connects supply to chamber 1 and chamber 2
@@ -35,7 +35,7 @@ def chamber_volumes(s, v1, v2, f1, f2):
 
 
 def pressure_rates(p1, p2, s, sd, u, par):
-    """(dp1/dt, dp2/dt) from the flow balance with compressibility (eqs. 4, 5, MODEL.md signs).
+    """(dp1/dt, dp2/dt) from the flow balance with compressibility (eqs. 4, 5, the signs of docs/model.md).
 
     par holds F1, F2, V1, V2, mu, E, rho, p_supply, p_tank (a CylinderParameters).
     """

@@ -1,4 +1,4 @@
-"""Joint frames and the cylinder's transfer functions (paper eqs. 1, 2, 3, 6; MODEL.md signs).
+"""Joint frames and the cylinder's transfer functions (paper eqs. 1, 2, 3, 6; the signs of docs/model.md).
 
 Convention: q_k is a right-handed rotation of link k about Z_k. R_k(q) = C_k R_z(q) maps
 frame-k coordinates into frame k-1; T_k(q) = R_k(q)^T (paper's T_k) maps k-1 into k.
@@ -42,7 +42,7 @@ def joint_rotation(q, c=IDENTITY):
 
 
 def joint_transform(q, c=IDENTITY):
-    """T_k(q) = R_z(q)^T C_k^T: maps coordinates from frame k-1 into frame k (MODEL.md)."""
+    """T_k(q) = R_z(q)^T C_k^T: maps coordinates from frame k-1 into frame k (docs/model.md)."""
     return transpose(joint_rotation(q, c))
 
 
@@ -64,7 +64,7 @@ def rod_displacement(q, a, L, b, d, c=IDENTITY):
 
 
 def transfer_function(q, a, L, b, c=IDENTITY):
-    """s'_k(q) = -r_k . [T'_k(q)(a_{k-1} - L_{k-1})] / |r_k| (eq. 6 with the sign of MODEL.md)."""
+    """s'_k(q) = -r_k . [T'_k(q)(a_{k-1} - L_{k-1})] / |r_k| (eq. 6 with the sign of docs/model.md)."""
     w = sub(a, L)
     r = sub(b, matvec(joint_transform(q, c), w))
     length = norm(r)
@@ -109,7 +109,7 @@ def rod_force(p1, p2, f1, f2):
 
 
 def generalized_force(n, s_prime):
-    """Q_k = N_k s'_k: the driving torque on q_k, by virtual work (eq. 2 as restated in MODEL.md)."""
+    """Q_k = N_k s'_k: the driving torque on q_k, by virtual work (eq. 2 as restated in docs/model.md)."""
     return n * s_prime
 
 

@@ -1,5 +1,5 @@
 """The 4/3 valve beyond the paper's ideal orifice: laminar-turbulent transition, overlap and underlap,
-rated-flow parametrization, spool dynamics with saturation (MODEL.md eqs. 4, 5 are the limit case)."""
+rated-flow parametrization, spool dynamics with saturation (docs/model.md eqs. 4, 5 are the limit case)."""
 import cmath
 import math
 

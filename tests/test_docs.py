@@ -1,0 +1,40 @@
+"""The commands of docs/exports.md, pasted as they are: each ```sh and ```python block runs, in order, in a
+scratch copy of the repository's scenarios and C host, with this environment's `hydrocosim` and `fmpy`."""
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+
+DOC = ROOT / "docs" / "exports.md"
+
+
+def blocks(path):
+    """(language, code) of every fenced block tagged sh or python."""
+    return re.findall(r"^```(sh|python)\n(.*?)^```", path.read_text(), re.M | re.S)
+
+
+def test_every_command_of_the_exports_page_runs(tmp_path, seed_reference):
+    found = blocks(DOC)
+    assert [lang for lang, _ in found].count("python") == 3 and len(found) >= 6
+    for folder in ("scenarios", "tests/c_host"):
+        shutil.copytree(ROOT / folder, tmp_path / folder)
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    for lang, code in found:
+        if lang == "sh" and "valgrind" in code and shutil.which("valgrind") is None:
+            continue
+        cmd = ["bash", "-e", "-o", "pipefail", "-c", code] if lang == "sh" else [sys.executable, "-c", code]
+        done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+        assert done.returncode == 0, f"{lang} block failed:\n{code}\n{done.stdout[-2000:]}{done.stderr[-2000:]}"
+        if lang == "python":
+            q = [float(x) for x in re.findall(r"-?\d+\.\d+(?:e-?\d+)?", done.stdout.split("q at 4 s:")[1])][-3:]
+            final = [seed_reference[f"arm.q[{k}]"][-1] for k in (1, 2, 3)]
+            assert max(abs(a - b) for a, b in zip(q, final)) < 1e-3, (q, final)
+    for name in ("cylinder.csv", "cylinder_c.csv", "cylinder_preload.csv"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert (tmp_path / "cylinder_c.csv").read_text() == (tmp_path / "cylinder_preload.csv").read_text()
