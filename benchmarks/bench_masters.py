@@ -35,9 +35,9 @@ import numpy as np
 
 from hydrocosim.build import build_fmu
 from hydrocosim.errors import SimulationError
+from hydrocosim.master import co_simulate
 from hydrocosim.reference import solve_reference
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = ROOT / "scenarios" / "seed_three_link.toml"
@@ -249,8 +249,9 @@ def run_container(env, fmu_file, names, stop_time, step):
 
 def section_a(env, horizons, full, repeat):
     """Per system and horizon: best-of-repeat wall times of the master and the two hosts."""
-    from hydrocosim.export import export_container, export_osp
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    from hydrocosim.export import export_container, export_osp
     log_output_level(CosimLogLevel.ERROR)
     out = []
     for system, cases in horizons.items():
@@ -543,6 +544,7 @@ def summarize(seq):
 def floor_loop(env, instances, seq, steps, h, repeat):
     """Best wall time of a plain loop making `seq` per step on no-op instances (one per instance)."""
     from fmpy.fmi2 import FMU2Slave
+
     from hydrocosim.fmi2 import FmuArchive
     archive = FmuArchive(env.noop)
     md = archive.model_description
@@ -784,7 +786,7 @@ def main():
 
     import fmpy
     import libcosimpy.__about__ as lc
-    md = [f"# Master benchmarks: hydrocosim vs libcosim vs fmpy container", "",
+    md = ["# Master benchmarks: hydrocosim vs libcosim vs fmpy container", "",
           f"`{' '.join(['python', 'benchmarks/bench_masters.py'] + [shlex.quote(a) for a in sys.argv[1:]])}`, "
           f"{datetime.datetime.now().isoformat(timespec='seconds')}, "
           f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, fmpy {fmpy.__version__}, "

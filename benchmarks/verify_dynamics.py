@@ -23,8 +23,17 @@ sys.path.insert(0, str(ROOT / "tests"))
 from fmu_helpers import Single  # noqa: E402
 from hydrocosim.build import build_fmu  # noqa: E402
 from hydrocosim.physics import dynamics as dyn  # noqa: E402
-from mujoco_chain import (PLANAR, SPATIAL, MujocoChain, floors, mechanism_parameters, model_deviation,  # noqa: E402
-                          random_chain, random_state, relative_error)
+from mujoco_chain import (  # noqa: E402
+    PLANAR,
+    SPATIAL,
+    MujocoChain,
+    floors,
+    mechanism_parameters,
+    model_deviation,
+    random_chain,
+    random_state,
+    relative_error,
+)
 
 LINKS = (1, 3, 10)
 GRAVITIES = {"0": (0.0, 0.0, 0.0), "(0.3, -9.81, 1.2)": (0.3, -9.81, 1.2)}

@@ -11,9 +11,9 @@ from pathlib import Path
 
 from hydrocosim.energy import energy_drift
 from hydrocosim.errors import SimulationError
+from hydrocosim.master import co_simulate
 from hydrocosim.reference import solve_reference
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
 
 SEED = Path(__file__).resolve().parents[1] / "scenarios" / "seed_three_link.toml"
 

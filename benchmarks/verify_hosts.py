@@ -15,8 +15,8 @@ import numpy as np
 
 from hydrocosim.build import build_fmu
 from hydrocosim.export import export_container, export_osp, export_ssp, ssp_parameter_set
+from hydrocosim.master import co_simulate
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = ROOT / "scenarios" / "seed_three_link.toml"

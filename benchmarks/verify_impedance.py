@@ -16,9 +16,9 @@ import numpy as np
 from hydrocosim.build import build_fmu
 from hydrocosim.errors import SimulationError
 from hydrocosim.export import export_container, export_osp
+from hydrocosim.master import co_simulate
 from hydrocosim.reference import solve_reference
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAIN = ROOT / "scenarios" / "seed_three_link.toml"
@@ -55,9 +55,9 @@ def main():
                         got, times = res, res.time
                     elif host.startswith("libcosim"):
                         sys.path.insert(0, str(ROOT / "benchmarks"))
-                        from verify_hosts import libcosim_run
                         from libcosimpy.CosimExecution import CosimExecution
                         from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+                        from verify_hosts import libcosim_run
                         log_output_level(CosimLogLevel.ERROR)
                         osp = export_osp(sc, tmp / f"osp_{label[:5]}", fmu_dir=fmus)
                         steps = int(round(args.stop / args.step))

@@ -3,79 +3,50 @@
 Over a step the chamber pressures follow eqs. 4-5 with the held joint angle and rate (adaptive
 TR-BDF2, closed-form implicit stages). Switching on any effect beyond the paper (end stops, friction,
 leakage, relief, cavitation, air, hoses, valve transition, spool dynamics, overlap, rated flow) moves
-the chambers to the general balance of physics.chambers, integrated by an adaptive Rosenbrock W-method (ode23s). The outputs dQ_dq, dQ_dqd, dQ_dt describe how Q would change
-across a step, for a Mechanism that models its actuators across a step (inputs K, D, dQdt).
+the chambers to the general balance of physics.chambers, integrated by an adaptive Rosenbrock W-method
+(ode23s). The outputs dQ_dq, dQ_dqd, dQ_dt describe how Q would change across a step, for a Mechanism that
+models its actuators across a step (inputs K, D, dQdt).
 """
 import math
 
-from hydrocosim_fmu_common import Slave, check_parameters, declare, fail, inputs_finite, step_refusal, vector
-from hydrocosim_fmu_core.interfaces import CYLINDER_SWITCHES, cylinder_problems, cylinder_variables
+from hydrocosim_fmu_common import Slave
+from hydrocosim_fmu_core.models import MODELS, cylinder
 from hydrocosim_fmu_core.physics import chambers, fluid, rod, stiff
 from hydrocosim_fmu_core.physics import hydraulics as hyd
 from hydrocosim_fmu_core.physics import kinematics as kin
-
-ROD_SWITCHES = ("end_stops", "b_visc", "F_coulomb", "F_static")
 
 
 class HydraulicCylinder(Slave):
     author = "hydrocosim"
     description = ("Valve-controlled hydraulic cylinder driving a revolute joint: chamber flow balance "
                    "(eqs. 4-5) and generalized force Q = N s' (eqs. 2, 3, 6), Bagautdinov et al. 2014")
+    spec = MODELS["HydraulicCylinder"]
+    p1 = p2 = predicted = None  # the state, until initial_state
+    spool, substeps, last_step = (), (None, None), 0.0
     state_attributes = ("time", "initialized", "p1", "p2", "spool", "substeps", "last_step", "predicted", "written",
                         "problems")
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        declare(self, cylinder_variables())
-        self.p1 = self.p2 = None
-        self.spool = []  # spool states (opening, its rate) with spool dynamics
-        self.substeps = [None, None]  # last accepted substep of each chamber's integrator
-        self.last_step = 0.0
-        self.predicted = None  # [vol1, vol2, q, qd] at the step end as the joint model predicted them
-        self.time = 0.0
-
-    def start(self):
-        """fmi2ExitInitializationMode: the state from the parameters; the parameters and the configuration
-        at the initial joint angle checked (an error here, not at the first step)."""
-        self.initial_state()
-        check_parameters(self, cylinder_problems)
-        if not self.problems:
-            cause = self.configuration_problem()
-            if cause:
-                fail(self, self.time, f"inconsistent initial configuration: {cause}")
-
-    def configuration_problem(self):
-        """Why the cylinder has no valid configuration at its joint angle (hinges, chamber volumes), or None."""
-        q = self.joint()[0]
-        if not math.isfinite(q):
-            return "input q is not finite"
-        try:
-            s, _ = self.kinematics()
-        except ValueError as error:
-            return f"{error} at q = {q:.6g} rad"
-        vol1, vol2 = self.volumes(s)
-        if vol1 <= 0.0 or vol2 <= 0.0:
-            return (f"chamber volume is not positive (V1 + F1 s = {vol1:.6g} m3, V2 - F2 s = {vol2:.6g} m3 at "
-                    f"s = {s:.6g} m, q = {q:.6g} rad)")
-        return None
-
     def derive(self):
         """What follows from the parameters: the geometry and which effects beyond the paper are on."""
-        v = self.v
-        self.geometry = (vector(self, "a"), vector(self, "L"), vector(self, "b"), v["d"],
-                         kin.rpy_matrix(vector(self, "rpy")))
-        on = {name for name in CYLINDER_SWITCHES if v[name] != 0}
-        self.rod_effects = bool(on & set(ROD_SWITCHES))
-        self.general = bool(on - set(ROD_SWITCHES))  # the chambers need the general balance
-        self.par = dict(v)
+        self.geometry = cylinder.geometry(self.v)
+        self.rod_effects, self.general = cylinder.effects(self.v)  # general: the chambers need the general balance
+        self.par = dict(self.v)
 
     def initial_state(self):
         self.derive()
         v = self.v
         self.p1, self.p2 = float(v["p1_0"]), float(v["p2_0"])
-        self.spool = [float(v["u"]), 0.0][:chambers.spool_states(self.par)]
-        self.substeps, self.last_step, self.predicted = [None, None], 0.0, None
+        self.spool = [float(v["u"]), 0.0][:chambers.spool_states(self.par)]  # spool states (opening, its rate)
+        self.substeps = [None, None]  # each chamber integrator's next substep
+        self.last_step = 0.0
+        self.predicted = None  # [vol1, vol2, q, qd] at the step end as the joint model predicted them
         self.dirty = True
+
+    def configuration_problem(self):
+        """Why the cylinder has no valid configuration at its joint angle (hinges, chamber volumes; at the start
+        also the stroke), or None."""
+        problem = cylinder.configuration_problem(self.v, self.joint()[0], initial=not self.initialized)
+        return problem[1] if problem else None
 
     def joint(self):
         """(q, qd): the inputs, or after a joint-model step, until they are set, the predicted ones."""
@@ -162,18 +133,12 @@ class HydraulicCylinder(Slave):
         net = lambda f: f[key[0]] + f[key[1]] - f[key[2]]  # noqa: E731
         return abs(net(fh) - net(fl)) / (2.0 * dp)
 
-    def do_step(self, current_time, step_size):
-        refusal = step_refusal(self, step_size)
-        if refusal:
-            return fail(self, current_time, refusal)
+    def advance(self, current_time, step_size):
         v = self.v
-        bad = inputs_finite(self)
-        if bad:
-            return fail(self, current_time, f"input {', '.join(bad)} is not finite")
         q, qd = self.joint()
         cause = self.configuration_problem()
         if cause:
-            return fail(self, current_time, cause)
+            return cause
         s, sp = self.kinematics()
         vol1, vol2 = self.volumes(s)
         self.p1, self.p2 = self.pressures(s)
@@ -184,22 +149,17 @@ class HydraulicCylinder(Slave):
             else:
                 p1, p2, subs, spool = self.step_held(step_size, s, sp * qd)
         except (ArithmeticError, ValueError, OverflowError) as error:
-            return fail(self, current_time, f"pressure integration failed: {error}")
+            return f"pressure integration failed: {error}"
         if not (math.isfinite(p1) and math.isfinite(p2) and all(math.isfinite(x) for x in spool)):
-            return fail(self, current_time, "chamber pressure is not finite")
+            return "chamber pressure is not finite"
         self.p1, self.p2, self.substeps, self.spool = p1, p2, subs, spool
         self.last_step = step_size
         self.written = {}
-        self.time = current_time + step_size
-        self.dirty = True
-        return True
+        return None
 
     def volumes(self, s):
         """(vol1, vol2) at rod displacement s."""
-        if self.general:
-            return chambers.volumes(s, self.par)
-        v = self.v
-        return hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
+        return cylinder.volumes(self.v, s, self.general)
 
     def pressures(self, s):
         """(p1, p2) at rod displacement s: after a joint-model step, the fluid the model left in each

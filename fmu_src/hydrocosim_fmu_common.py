@@ -1,7 +1,10 @@
-"""What every hydrocosim FMU shares: the Slave base class (FMI call sequence, value references checked,
-FMU state, terminate) and TimeTable for the table programs, variables declared from
-hydrocosim.interfaces, lazy outputs (recomputed when an input or the state changed), units in
-modelDescription.xml."""
+"""What every hydrocosim FMU shares: the Slave template (FMI call sequence, checked value references, the
+parameter check, FMU state, the step's refusals) and TimeTable for the table programs.
+
+A model declares its ModelSpec (hydrocosim_fmu_core.models) and fills in the hooks: derive (what follows
+from the parameters), initial_state, compute_outputs (read lazily, when an input or the state changed) and
+advance (one step); configuration_problem, if the model can be inconsistent at its start.
+"""
 import copy
 import math
 import sys
@@ -11,10 +14,11 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Intege
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
-from hydrocosim_fmu_core.interfaces import TABLE_SIZE, UNITS
+from hydrocosim_fmu_core.models import TABLE_SIZE, UNITS
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
               "output": Fmi2Causality.output}
+_ZERO = {Real: 0.0, Integer: 0, Boolean: False, String: ""}
 
 
 def instantiate(model_class, kwargs):
@@ -27,167 +31,159 @@ def instantiate(model_class, kwargs):
     return model_class(**kwargs)
 
 
-def declare(slave, variables):
-    """Register the variables on a pythonfmu slave; values live in slave.v by name."""
-    slave.v = {var.name: var.start for var in variables}
-    slave.specs = variables
-    slave.dirty = True
-    slave.initialized = False
-    slave.written = {}  # inputs set since the last step
-    slave.input_names = [var.name for var in variables if var.causality == "input"]
-    for var in variables:
-        kind = Integer if var.type == "Integer" else Real
-        kwargs = dict(causality=_CAUSALITY[var.causality], description=var.description)
-        if var.causality == "output":
-            kwargs["variability"] = Fmi2Variability.continuous
-            kwargs["getter"] = _output_getter(slave, var.name)
-            kwargs["setter"] = None
-        else:
-            kwargs["variability"] = (Fmi2Variability.fixed if var.causality == "parameter"
-                                     else Fmi2Variability.continuous)
-            kwargs["getter"] = _getter(slave, var.name)
-            kwargs["setter"] = _setter(slave, var.name, var.causality == "parameter")
-        slave.register_variable(kind(var.name, **kwargs))
-
-
-def _getter(slave, name):
-    return lambda: slave.v[name]
-
-
-def _setter(slave, name, fixed):
-    def set_value(value):
-        if fixed and slave.initialized:  # FMI 2.0: a fixed parameter cannot change after initialization
-            slave.log(f"{slave.instance_name}: parameter {name} is fixed after initialization; {value!r} is "
-                      f"ignored", Fmi2Status.error)
-            return
-        slave.v[name] = value
-        slave.written[name] = True
-        slave.dirty = True
-    return set_value
-
-
-def _output_getter(slave, name):
-    def get_value():
-        # with a non-finite input the outputs keep their last values (never NaN); doStep refuses
-        if slave.dirty and all(math.isfinite(slave.v[n]) for n in slave.input_names):
-            if not slave.initialized:  # initialization mode: state follows the parameters
-                slave.initial_state()
-            slave.compute_outputs()
-            slave.dirty = False
-        return slave.v[name]
-    return get_value
-
-
-def get_state(slave):
-    """Everything a step depends on: all variable values and the slave's state_attributes (deep copies)."""
-    return {"values": dict(slave.v),
-            "state": copy.deepcopy({name: getattr(slave, name) for name in slave.state_attributes})}
-
-
-def set_state(slave, state):
-    """Restore a get_state() result, also after a JSON round trip (tuples come back as lists)."""
-    slave.v = dict(state["values"])
-    for name, value in copy.deepcopy(state["state"]).items():
-        setattr(slave, name, value)
-    if slave.initialized:
-        slave.derive()
-    slave.dirty = True
-
-
-def vector(slave, prefix, n=3):
-    """(x[1], ..., x[n]) for prefix "x", or (x[k,1], ..., x[k,n]) for prefix "x[k,"."""
-    form = "{}{}]" if prefix.endswith(",") else "{}[{}]"
-    return tuple(float(slave.v[form.format(prefix, i)]) for i in range(1, n + 1))
-
-
-def inputs_finite(slave):
-    """Names of the inputs whose value is not finite."""
-    return [name for name in slave.input_names if not math.isfinite(slave.v[name])]
-
-
-def check_parameters(slave, check):
-    """At exit from initialization: the parameters' inconsistencies by the model's check (interfaces.MODELS),
-    kept as phrases and logged; while there are any, every step is refused (pythonfmu ignores the result
-    of exit_initialization_mode) and the outputs keep their values."""
-    slave.problems = [f"parameter {name} must be {allowed}" for name, allowed in check(slave.v)]
-    if slave.problems:
-        fail(slave, slave.time, "; ".join(slave.problems))
-
-
-def step_refusal(slave, step_size):
-    """Why a doStep cannot be taken now (the instance's state, its parameters, the step size), or None."""
-    if not slave.initialized:
-        return "doStep before initialization (fmi2ExitInitializationMode has not been called)"
-    if slave.terminated:
-        return "doStep after fmi2Terminate"
-    if slave.problems:
-        return "; ".join(slave.problems)
-    if not (math.isfinite(step_size) and step_size > 0.0):
-        return f"the communication step {step_size!r} is not a positive finite number"
-    return None
-
-
-def mark_terminated(slave):
-    """fmi2Terminate: no more steps."""
-    slave.terminated = True
-
-
-def fail(slave, time, cause):
-    """Log an error naming instance, time and cause and refuse the call: the FMU's status layer
-    (fmi2_functions.c) returns fmi2Error for it; pythonfmu alone would say fmi2Discard for a step."""
-    slave.log(f"{slave.instance_name}: t = {time:.9g} s: {cause}", Fmi2Status.error)
-    return False
-
-
-def to_xml_with_units(slave, model_options=None):
-    """pythonfmu's modelDescription plus units, output dependencies and InitialUnknowns."""
-    root = Fmi2Slave.to_xml(slave, model_options or {})
-    used = sorted({var.unit for var in slave.specs})
-    units = Element("UnitDefinitions")
-    for name in used:
-        unit = SubElement(units, "Unit", {"name": name})
-        SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
-    children = list(root)
-    root.insert(children.index(root.find("CoSimulation")) + 1, units)
-    index = {}
-    for i, (node, var) in enumerate(zip(root.find("ModelVariables"), slave.specs)):
-        index[var.name] = i + 1
-        if var.type == "Real":
-            node.find("Real").set("unit", var.unit)
-    structure = root.find("ModelStructure")
-    outputs = structure.find("Outputs")
-    if outputs is not None:
-        initial = SubElement(structure, "InitialUnknowns")
-        for node in outputs:
-            var = slave.specs[int(node.get("index")) - 1]
-            node.set("dependencies", " ".join(str(index[d]) for d in var.depends))
-            SubElement(initial, "Unknown", {"index": node.get("index")})
-    return root
-
-
-_ZERO = {Real: 0.0, Integer: 0, Boolean: False, String: ""}
-
-
 class Slave(Fmi2Slave):
-    """What every hydrocosim model shares: the FMI 2.0 call sequence (a model defines start(), its
-    state from the parameters at fmi2ExitInitializationMode) and checked value references. A call out
-    of sequence, an unknown value reference, one of another type, or an output set is refused
-    (fmi2Error); in pythonfmu a wrong value reference would be a Python exception, fmi2Fatal, and the
-    instance destroyed."""
-    to_xml = to_xml_with_units
-    terminate = mark_terminated
+    """The FMI 2.0 life of a hydrocosim model. A call out of sequence, an unknown value reference, one of
+    another type, an output set or a refused step logs an fmi2Error message and returns normally; the FMU's
+    C layer (fmi2_functions.c) returns fmi2Error for it (pythonfmu alone would end the instance)."""
+    spec = None  # the model's ModelSpec
+    state_attributes = ("time", "initialized", "problems")  # what fmi2GetFMUstate saves beside the values
+    terminated = False
+    problems = ()  # the parameters' inconsistencies, found at fmi2ExitInitializationMode
     # what a host runs with nothing set: the paper's example, 4 s at 1 ms
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=4.0, step_size=1e-3)
-    _get_fmu_state = get_state
-    _set_fmu_state = set_state
-    terminated = False
-    problems = ()  # the parameters' inconsistencies (check_parameters), for models that check them
 
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        size = getattr(self, self.spec.size_attribute) if self.spec.size_attribute else None
+        self.declare(self.spec.variables(size))
+        self.time = 0.0
+
+    # -- the hooks of a model ------------------------------------------------------------------------
+    def derive(self):
+        """What follows from the parameters; again after a restored FMU state."""
+
+    def initial_state(self):
+        """The state from the parameters (also in initialization mode, for the outputs there)."""
+        self.derive()
+
+    def compute_outputs(self):
+        """Every output from the inputs and the state."""
+
+    def advance(self, current_time, step_size):
+        """The state over one communication step; returns None, or the cause if it cannot be taken (then the
+        state is left as it was)."""
+        return None
+
+    def configuration_problem(self):
+        """Why the model cannot start from its inputs and state, or None (checked after the parameters)."""
+        return None
+
+    # -- the template ----------------------------------------------------------------------------------
+    def start(self):
+        """fmi2ExitInitializationMode: the parameters checked (then every step is refused while they are
+        inconsistent), the state from them, the configuration checked."""
+        self.problems = [f"parameter {name} must be {allowed}" for name, allowed in self.spec.check(self.v)]
+        self.initial_state()
+        if self.problems:
+            self.fail(self.time, "; ".join(self.problems))
+            return
+        cause = self.configuration_problem()
+        if cause:
+            self.fail(self.time, f"inconsistent initial configuration: {cause}")
+
+    def do_step(self, current_time, step_size):
+        refusal = self.step_refusal(step_size) or self.nonfinite_inputs()
+        if refusal is None:
+            refusal = self.advance(current_time, step_size)
+        if refusal:
+            return self.fail(current_time, refusal)
+        self.time = current_time + step_size
+        self.dirty = True
+        return True
+
+    def step_refusal(self, step_size):
+        """Why a doStep cannot be taken now (the instance's state, its parameters, the step size), or None."""
+        if not self.initialized:
+            return "doStep before initialization (fmi2ExitInitializationMode has not been called)"
+        if self.terminated:
+            return "doStep after fmi2Terminate"
+        if self.problems:
+            return "; ".join(self.problems)
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            return f"the communication step {step_size!r} is not a positive finite number"
+        return None
+
+    def nonfinite_inputs(self):
+        """The refusal for inputs that are not finite, or None."""
+        bad = [name for name in self.input_names if not math.isfinite(self.v[name])]
+        return f"input {', '.join(bad)} is not finite" if bad else None
+
+    def fail(self, time, cause):
+        """Log an error naming instance, time and cause; the call is refused (fmi2Error)."""
+        self.log(f"{self.instance_name}: t = {time:.9g} s: {cause}", Fmi2Status.error)
+        return False
+
+    # -- variables -------------------------------------------------------------------------------------
+    def declare(self, variables):
+        """Register the variables with pythonfmu; their values live in self.v by name."""
+        self.v = {var.name: var.start for var in variables}
+        self.specs = variables
+        self.dirty = True
+        self.initialized = False
+        self.written = {}  # inputs set since the last step
+        self.input_names = [var.name for var in variables if var.causality == "input"]
+        for var in variables:
+            kind = Integer if var.type == "Integer" else Real
+            kwargs = dict(causality=_CAUSALITY[var.causality], description=var.description)
+            if var.causality == "output":
+                kwargs.update(variability=Fmi2Variability.continuous, getter=self._output_getter(var.name),
+                              setter=None)
+            else:
+                fixed = var.causality == "parameter"
+                kwargs.update(variability=Fmi2Variability.fixed if fixed else Fmi2Variability.continuous,
+                              getter=self._getter(var.name), setter=self._setter(var.name, fixed))
+            self.register_variable(kind(var.name, **kwargs))
+
+    def _getter(self, name):
+        return lambda: self.v[name]
+
+    def _setter(self, name, fixed):
+        def set_value(value):
+            if fixed and self.initialized:  # FMI 2.0: a fixed parameter cannot change after initialization
+                self.fail(self.time, f"parameter {name} is fixed after initialization; {value!r} is ignored")
+                return
+            self.v[name] = value
+            self.written[name] = True
+            self.dirty = True
+        return set_value
+
+    def _output_getter(self, name):
+        def get_value():
+            # with a non-finite input the outputs keep their last values (never NaN); doStep refuses
+            if self.dirty and self.nonfinite_inputs() is None:
+                if not self.initialized:  # initialization mode: the state follows the parameters
+                    self.initial_state()
+                self.compute_outputs()
+                self.dirty = False
+            return self.v[name]
+        return get_value
+
+    def vector(self, prefix, n=3):
+        """(x[1], ..., x[n]) for prefix "x", or (x[k,1], ..., x[k,n]) for prefix "x[k,"."""
+        form = "{}{}]" if prefix.endswith(",") else "{}[{}]"
+        return tuple(float(self.v[form.format(prefix, i)]) for i in range(1, n + 1))
+
+    # -- FMU state -------------------------------------------------------------------------------------
+    def _get_fmu_state(self):
+        """Everything a step depends on: all variable values and the state_attributes (deep copies)."""
+        return {"values": dict(self.v),
+                "state": copy.deepcopy({name: getattr(self, name) for name in self.state_attributes})}
+
+    def _set_fmu_state(self, state):
+        """Restore a _get_fmu_state() result, also after a JSON round trip (tuples come back as lists)."""
+        self.v = dict(state["values"])
+        for name, value in copy.deepcopy(state["state"]).items():
+            setattr(self, name, value)
+        if self.initialized:
+            self.derive()
+        self.dirty = True
+
+    # -- the FMI call sequence -------------------------------------------------------------------------
     def _in_sequence(self, call):
         """True before initialization; after it the call is refused (False)."""
         if not (self.initialized or self.terminated):
             return True
-        return fail(self, self.time, f"{call} after initialization (fmi2Reset returns to before it)")
+        return self.fail(self.time, f"{call} after initialization (fmi2Reset returns to before it)")
 
     def setup_experiment(self, start_time, *args):
         if self._in_sequence("fmi2SetupExperiment"):
@@ -202,6 +198,10 @@ class Slave(Fmi2Slave):
             self.start()
             self.initialized = True
 
+    def terminate(self):
+        self.terminated = True
+
+    # -- checked value references ----------------------------------------------------------------------
     def _refusal(self, vrs, kind, setting):
         for vr in vrs:
             var = self.vars.get(vr)
@@ -216,14 +216,14 @@ class Slave(Fmi2Slave):
     def _get(self, vrs, kind, get):
         refusal = self._refusal(vrs, kind, setting=False)
         if refusal:
-            fail(self, self.time, refusal)
+            self.fail(self.time, refusal)
             return [_ZERO[kind]] * len(vrs)
         return get(self, vrs)
 
     def _set(self, vrs, values, kind, set_values):
         refusal = self._refusal(vrs, kind, setting=True)
         if refusal:
-            fail(self, self.time, f"{refusal}; nothing set")
+            self.fail(self.time, f"{refusal}; nothing set")
         else:
             set_values(self, vrs, values)
 
@@ -251,38 +251,45 @@ class Slave(Fmi2Slave):
     def set_string(self, vrs, values):
         self._set(vrs, values, String, Fmi2Slave.set_string)
 
+    # -- modelDescription.xml --------------------------------------------------------------------------
+    def to_xml(self, model_options=None):
+        """pythonfmu's modelDescription plus units, output dependencies and InitialUnknowns."""
+        root = Fmi2Slave.to_xml(self, model_options or {})
+        units = Element("UnitDefinitions")
+        for name in sorted({var.unit for var in self.specs}):
+            unit = SubElement(units, "Unit", {"name": name})
+            SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+        root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
+        index = {}
+        for i, (node, var) in enumerate(zip(root.find("ModelVariables"), self.specs)):
+            index[var.name] = i + 1
+            if var.type == "Real":
+                node.find("Real").set("unit", var.unit)
+        structure = root.find("ModelStructure")
+        outputs = structure.find("Outputs")
+        if outputs is not None:
+            initial = SubElement(structure, "InitialUnknowns")
+            for node in outputs:
+                var = self.specs[int(node.get("index")) - 1]
+                node.set("dependencies", " ".join(str(index[d]) for d in var.depends))
+                SubElement(initial, "Unknown", {"index": node.get("index")})
+        return root
+
 
 class TimeTable(Slave):
-    """A function of time through a table of n channels: the model gives its variables, the prefix of its
-    per-channel values (<table_values>[k,i] at table_t[i]), its parameter check and compute_outputs; the
-    table is derived once from the parameters and a step only advances the clock."""
-    state_attributes = ("time", "initialized", "problems")
+    """A function of time through a table of n channels: the model gives the prefix of its per-channel values
+    (<table_values>[k,i] at table_t[i]) and compute_outputs; the table is derived once from the parameters and
+    a step only advances the clock."""
     n_channels = 3
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        declare(self, self.variables(self.n_channels, TABLE_SIZE))
-        self.time = 0.0
-        self.problems, self.table = [], None
+    table_values = None
+    table = None  # (times, values per channel), from derive
 
     def derive(self):
-        """What follows from the parameters: the table's times and each channel's values."""
+        """What follows from the parameters: the table's times and each channel's values (None if table_n is
+        out of range: the parameter check refuses it)."""
         v, m, values = self.v, int(self.v["table_n"]), self.table_values
+        if not 1 <= m <= TABLE_SIZE:
+            self.table = None
+            return
         self.table = ([v[f"table_t[{i}]"] for i in range(1, m + 1)],
                       [[v[f"{values}[{k},{i}]"] for i in range(1, m + 1)] for k in range(1, self.n_channels + 1)])
-
-    def initial_state(self):
-        self.derive()
-
-    def start(self):
-        """fmi2ExitInitializationMode: the parameters checked, the table derived."""
-        check_parameters(self, self.problems_of)
-        self.derive()
-
-    def do_step(self, current_time, step_size):
-        refusal = step_refusal(self, step_size)
-        if refusal:
-            return fail(self, current_time, refusal)
-        self.time = current_time + step_size
-        self.dirty = True
-        return True

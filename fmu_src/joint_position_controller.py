@@ -4,8 +4,8 @@ u[k] is a direct feedthrough of q_ref[k], qd_ref[k], q[k], qd[k]; the integrals 
 FMU's state. The number of channels is fixed when the FMU is built (subclass JointPositionControllerN,
 see hydrocosim.build).
 """
-from hydrocosim_fmu_common import Slave, declare, fail, inputs_finite, step_refusal
-from hydrocosim_fmu_core.interfaces import joint_controller_variables
+from hydrocosim_fmu_common import Slave
+from hydrocosim_fmu_core.models import MODELS
 from hydrocosim_fmu_core.physics.control import clamp, integrate_error, pid_demand
 
 
@@ -13,25 +13,14 @@ class JointPositionController(Slave):
     author = "hydrocosim"
     description = ("Joint position controller: u_k = clamp(sign_k (Kp e + Ki I + Kd (qd_ref - qd) + Kff qd_ref), "
                    "u_max), e = q_ref - q, conditional integration of e against windup")
+    spec = MODELS["JointPositionController"]
     state_attributes = ("time", "initialized", "integral")
     n_channels = 3
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        declare(self, joint_controller_variables(self.n_channels))
-        self.integral = None  # I[k] of every channel
-        self.time = 0.0
-
-    def derive(self):
-        pass
+    integral = None  # I[k] of every channel, until initial_state
 
     def initial_state(self):
         self.integral = [float(self.v[f"I0[{k}]"]) for k in range(1, self.n_channels + 1)]
         self.dirty = True
-
-    def start(self):
-        """fmi2ExitInitializationMode: the state from the parameters."""
-        self.initial_state()
 
     def demand(self, k):
         """(e, unsaturated v) of channel k from the inputs and the integrator state."""
@@ -42,25 +31,15 @@ class JointPositionController(Slave):
         return e, demand
 
     def compute_outputs(self):
-        if inputs_finite(self):  # a non-finite input: outputs keep their last values, the step is refused
-            return
         for k in range(1, self.n_channels + 1):
             self.v[f"u[{k}]"] = clamp(self.demand(k)[1], self.v[f"u_max[{k}]"])
             self.v[f"I[{k}]"] = self.integral[k - 1]
 
-    def do_step(self, current_time, step_size):
-        refusal = step_refusal(self, step_size)
-        if refusal:
-            return fail(self, current_time, refusal)
-        bad = inputs_finite(self)
-        if bad:
-            return fail(self, current_time, f"input {', '.join(bad)} is not finite")
+    def advance(self, current_time, step_size):
         integral = []
         for k in range(1, self.n_channels + 1):
             e, demand = self.demand(k)  # at the step start: the inputs are held over the step
             integral.append(integrate_error(self.integral[k - 1], e, step_size, demand, self.v[f"u_max[{k}]"],
                                             self.v[f"sign[{k}]"]))
         self.integral = integral
-        self.time = current_time + step_size
-        self.dirty = True
-        return True
+        return None

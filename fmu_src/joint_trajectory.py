@@ -3,7 +3,7 @@
 The number of channels is fixed when the FMU is built (subclass JointTrajectoryN, see hydrocosim.build).
 """
 from hydrocosim_fmu_common import TimeTable
-from hydrocosim_fmu_core.interfaces import joint_trajectory_variables, table_time_problems
+from hydrocosim_fmu_core.models import MODELS
 from hydrocosim_fmu_core.physics.control import trajectory
 
 
@@ -11,13 +11,12 @@ class JointTrajectory(TimeTable):
     author = "hydrocosim"
     description = ("Joint trajectory: q_ref_k(t) through a time table, piecewise linear or smoothstep "
                    "(zero slope at the points), and qd_ref_k = dq_ref_k/dt")
-    variables = staticmethod(joint_trajectory_variables)
-    problems_of = staticmethod(table_time_problems)
+    spec = MODELS["JointTrajectory"]
     table_values = "table_q"
 
     def compute_outputs(self):
         v, t = self.v, self.time
-        if self.problems:  # no interpolant: outputs keep their values
+        if self.problems or self.table is None:  # no interpolant: outputs keep their values
             return
         times, tables = self.table
         for k, values in enumerate(tables, start=1):

@@ -5,54 +5,31 @@ with n_links = N (see hydrocosim.build).
 """
 import math
 
-from hydrocosim_fmu_common import Slave, declare, fail, inputs_finite, step_refusal, vector
-from hydrocosim_fmu_core.interfaces import mechanism_variables
+from hydrocosim_fmu_common import Slave
+from hydrocosim_fmu_core.models import MODELS
+from hydrocosim_fmu_core.models.mechanism import chain
 from hydrocosim_fmu_core.physics import dynamics as dyn
 from hydrocosim_fmu_core.physics.integrators import integrate_dopri
-from hydrocosim_fmu_core.physics.kinematics import matrix_rpy, rpy_matrix
+from hydrocosim_fmu_core.physics.kinematics import matrix_rpy
 
 
 class Mechanism(Slave):
     author = "hydrocosim"
     description = ("Serial chain of rigid links on revolute joints driven by generalized forces: "
                    "M(q) q'' + h(q, q') = Q (eq. 7) by recursive Newton-Euler and composite rigid bodies")
+    spec = MODELS["Mechanism"]
     state_attributes = ("time", "initialized", "y", "substep")
     n_links = 3
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        declare(self, mechanism_variables(self.n_links))
-        self.y = None  # q then qd
-        self.substep = None  # last accepted substep of the integrator
-        self.time = 0.0
-
-    def start(self):
-        """fmi2ExitInitializationMode: the state from the parameters."""
-        self.initial_state()
+    y = substep = None  # the state (q then qd) and the integrator's next substep, until initial_state
 
     def derive(self):
         """What follows from the parameters: the chain and gravity."""
-        n, v = self.n_links, self.v
-        inertias = []
-        for k in range(1, n + 1):
-            xx, yy, zz = v[f"Ixx[{k}]"], v[f"Iyy[{k}]"], v[f"Izz[{k}]"]
-            xy, xz, yz = v[f"Ixy[{k}]"], v[f"Ixz[{k}]"], v[f"Iyz[{k}]"]
-            inertias.append(((xx, xy, xz), (xy, yy, yz), (xz, yz, zz)))
-        self.chain = dyn.Chain(
-            offsets=[vector(self, f"L[{k},") for k in range(1, n + 1)],
-            masses=[v[f"m[{k}]"] for k in range(1, n + 1)],
-            coms=[vector(self, f"c[{k},") for k in range(1, n + 1)],
-            inertias=inertias,
-            axes=[rpy_matrix(vector(self, f"rpy[{k},")) for k in range(1, n + 1)],
-            tip=vector(self, "tip"),
-        )
-        self.chain = dyn.with_payload(self.chain, v["m_payload"], vector(self, "tip"))
-        self.gravity = vector(self, "g")
+        self.chain, self.gravity = chain(self.v, self.n_links)
 
     def initial_state(self):
         n, v = self.n_links, self.v
         self.derive()
-        self.substep = None
+        self.substep = None  # the integrator's next substep
         self.y = [float(v[f"q0[{k}]"]) for k in range(1, n + 1)] + [float(v[f"qd0[{k}]"]) for k in range(1, n + 1)]
         self.dirty = True
 
@@ -76,31 +53,23 @@ class Mechanism(Slave):
             v[f"p_tip[{j + 1}]"], v[f"rpy_tip[{j + 1}]"] = x, angle
         v["E_kin"] = dyn.kinetic_energy(self.chain, q, qd)
 
-    def do_step(self, current_time, step_size):
-        refusal = step_refusal(self, step_size)
-        if refusal:
-            return fail(self, current_time, refusal)
+    def advance(self, current_time, step_size):
         n = self.n_links
-        bad = inputs_finite(self)
-        if bad:
-            return fail(self, current_time, f"input {', '.join(bad)} is not finite")
-        tau, chain, gravity = self.torques(), self.chain, self.gravity
+        tau, links, gravity = self.torques(), self.chain, self.gravity
         imp, y0 = self.impedance(), list(self.y)
 
         def rate(t, y):  # Q + dQdt (t - t0) + K (q - q0) + D (qd - qd0): each actuator across the step
             dt = t - current_time
             torque = [tau[k] + imp[k][2] * dt + imp[k][0] * (y[k] - y0[k]) + imp[k][1] * (y[n + k] - y0[n + k])
                       for k in range(n)]
-            return y[n:] + dyn.forward_dynamics(chain, y[:n], y[n:], torque, gravity)
+            return y[n:] + dyn.forward_dynamics(links, y[:n], y[n:], torque, gravity)
 
         tol = self.v["tolerance"]
         try:
-            y, self.substep, _ = integrate_dopri(rate, current_time, self.y, step_size, tol, tol, self.substep)
+            y, substep, _ = integrate_dopri(rate, current_time, self.y, step_size, tol, tol, self.substep)
         except (ArithmeticError, ValueError, OverflowError) as error:
-            return fail(self, current_time, f"state integration failed: {error}")
+            return f"state integration failed: {error}"
         if not all(math.isfinite(x) for x in y):
-            return fail(self, current_time, "joint state is not finite")
-        self.y = y
-        self.time = current_time + step_size
-        self.dirty = True
-        return True
+            return "joint state is not finite"
+        self.y, self.substep = y, substep
+        return None

@@ -3,15 +3,15 @@
 The number of channels is fixed when the FMU is built (subclass ValveProgramN, see hydrocosim.build).
 """
 from hydrocosim_fmu_common import TimeTable
-from hydrocosim_fmu_core.interfaces import TABLE, valve_program_problems, valve_program_variables
+from hydrocosim_fmu_core.models import MODELS
+from hydrocosim_fmu_core.models.valve_program import TABLE
 from hydrocosim_fmu_core.physics.programs import table_program, triangular_program
 
 
 class ValveProgram(TimeTable):
     author = "hydrocosim"
     description = "Valve opening program: u_k(t) = sign_k u(t), triangular (paper) or piecewise-linear table"
-    variables = staticmethod(valve_program_variables)
-    problems_of = staticmethod(valve_program_problems)
+    spec = MODELS["ValveProgram"]
     table_values = "table_u"
 
     def compute_outputs(self):

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from hydrocosim.build import build_fmu
+from hydrocosim.build import build_all
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = ROOT / "scenarios" / "seed_three_link.toml"
@@ -12,10 +12,9 @@ IMPEDANCE = ROOT / "scenarios" / "seed_three_link_impedance.toml"
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory):
-    """The FMUs built once per test session into a private folder."""
+    """Every model's FMU at its default size, built once per test session into a private folder."""
     out = tmp_path_factory.mktemp("fmus")
-    for model, size in (("HydraulicCylinder", None), ("Mechanism", 3), ("ValveProgram", 3)):
-        build_fmu(model, size, out)
+    build_all(out_dir=out)
     return out
 
 

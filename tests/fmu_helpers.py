@@ -1,5 +1,5 @@
 """Drive one FMU by itself through the project's fmpy wrapper; the one-link arm of the scenario tests."""
-from hydrocosim.fmi2 import FmuArchive, Slave
+from hydrocosim.fmi2 import FmuArchive, FmuInstance
 
 
 class Single:
@@ -8,7 +8,7 @@ class Single:
     def __init__(self, path, parameters=None, inputs=None, name="unit"):
         self.archive = FmuArchive(path)
         try:
-            self.slave = Slave(self.archive, name)
+            self.slave = FmuInstance(self.archive, name)
         except BaseException:
             self.archive.close()
             raise

@@ -3,7 +3,6 @@
 an empty environment (a minimal PATH only, as `env -i` gives), with nothing preloaded. Each FMU finds and
 starts its Python itself (fmu_src/python_runtime.c)."""
 import math
-import os
 import re
 import shutil
 import subprocess
@@ -21,9 +20,10 @@ from conftest import SEED
 from fmu_helpers import Single
 from hydrocosim.build import build_fmu, c_compiler, python_runtime_record
 from hydrocosim.export import plan_export
+from hydrocosim.master import co_simulate
+from hydrocosim.models import MODELS as REGISTRY
 from hydrocosim.physics.kinematics import cylinder_kinematics, rpy_matrix
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
 
 HOST_SOURCE = Path(__file__).resolve().parent / "c_host" / "fmi2_host.c"
 FMI_HEADERS = Path(fmpy.__file__).resolve().parent / "c-code"
@@ -34,8 +34,7 @@ N_STEPS = 300
 HELD = {"q": 1.396, "qd": 0.0, "u": 1e-8}  # held joint, valve opened towards the piston chamber
 OUTPUTS = ("p1", "p2", "Q")
 EXIT_FMI = 2  # fmi2_host's exit status when an FMI call fails
-MODELS = [("HydraulicCylinder", None), ("Mechanism", 3), ("ValveProgram", 3), ("JointTrajectory", 3),
-          ("JointPositionController", 3)]
+MODELS = [(name, spec.default_size) for name, spec in REGISTRY.items()]  # every model, built as by default
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler: the FMUs have no C layer")
 
@@ -186,7 +185,7 @@ def test_c_host_runs_the_seed_connected_in_an_empty_environment(host, units, tmp
     system of five FMU instances in the C host: the same as this project's master under the same
     semantics, and within 1e-3 rad of the monolithic reference over all 4 s at 1 ms."""
     scenario = plan_export(load_scenario(SEED), "osp").scenario
-    by_model = {"HydraulicCylinder": "HydraulicCylinder", "Mechanism3": "Mechanism", "ValveProgram3": "ValveProgram"}
+    by_model = {inst.identifier: inst.model for inst in scenario.instances.values()}
     lines, outputs = [], ["arm.q[1]", "arm.q[2]", "arm.q[3]", "G1.p1", "G1.p2"]
     for inst in scenario.instances.values():
         unit = units[by_model[inst.identifier]]

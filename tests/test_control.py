@@ -12,13 +12,13 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from fmu_helpers import Single, one_link_arm
-from hydrocosim import interfaces
 from hydrocosim.build import build_fmu, c_compiler
-from hydrocosim.fmi2 import FmuArchive, Slave
 from hydrocosim.cli import main
+from hydrocosim.fmi2 import FmuArchive, FmuInstance
+from hydrocosim.master import co_simulate
+from hydrocosim.models import joint_trajectory
 from hydrocosim.physics import control
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
 
 TIMES, VALUES = [0.0, 0.4, 1.0, 1.5, 2.7], [0.3, -0.2, 0.9, 0.9, 0.1]
 
@@ -68,7 +68,7 @@ def test_rate_is_the_time_derivative_of_the_target(interpolation):
 
 
 def test_core_codes_match_the_declared_ones():
-    assert (control.LINEAR, control.SMOOTHSTEP) == (interfaces.LINEAR, interfaces.SMOOTHSTEP)
+    assert (control.LINEAR, control.SMOOTHSTEP) == (joint_trajectory.LINEAR, joint_trajectory.SMOOTHSTEP)
 
 
 # ---- core: PID -------------------------------------------------------------------------------------
@@ -126,7 +126,8 @@ def test_new_fmus_validate_and_import_only_the_standard_library(fmu_dir, model, 
                 for node in ast.walk(ast.parse(z.read(name))):
                     mods = ([a.name for a in node.names] if isinstance(node, ast.Import) else
                             [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 else [])
-                    assert all(m.split(".")[0] in allowed or m.startswith("hydrocosim_fmu_") for m in mods), (name, mods)
+                    ok = all(m.split(".")[0] in allowed or m.startswith("hydrocosim_fmu_") for m in mods)
+                    assert ok, (name, mods)
 
 
 def test_controller_declares_its_direct_feedthrough(fmu_dir):
@@ -158,7 +159,7 @@ def test_trajectory_fmu_outputs_follow_the_core(fmu_dir, interpolation):
 def test_trajectory_fmu_refuses_decreasing_times_with_a_logged_error(fmu_dir):
     """fmi2ExitInitializationMode says fmi2Error with the cause; every step after is refused."""
     archive = FmuArchive(build_fmu("JointTrajectory", 1, fmu_dir))
-    traj = Slave(archive, "traj7")
+    traj = FmuInstance(archive, "traj7")
     traj.enter_initialization(0.0, None)
     traj.set_integer(traj.vr(["table_n"]), [3])
     traj.set_real(traj.vr(["table_t[1]", "table_t[2]", "table_t[3]"]), [0.0, 1.0, 0.5])
@@ -228,13 +229,6 @@ def test_controller_fmu_refuses_a_non_finite_input(fmu_dir):
         with pytest.raises(FMICallException):
             ctrl.step(1e-3)
         assert "q[1]" in ctrl.slave.last_error() and "not finite" in ctrl.slave.last_error()
-
-
-def test_readme_tables_are_the_declared_interfaces():
-    from conftest import ROOT
-    readme = (ROOT / "README.md").read_text()
-    assert interfaces.markdown_table(interfaces.joint_trajectory_variables(3, interfaces.TABLE_SIZE)) in readme
-    assert interfaces.markdown_table(interfaces.joint_controller_variables(3)) in readme
 
 
 # ---- closed loop -----------------------------------------------------------------------------------

@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 
 from conftest import SEED
+from hydrocosim.master import co_simulate
 from hydrocosim.reference import solve_reference
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
 
 JOINTS = ("arm.q[1]", "arm.q[2]", "arm.q[3]")
 CYLINDERS_FIRST = ("program", "G1", "G2", "G3", "arm")   # the seed's order
@@ -34,14 +34,14 @@ GS_STOP, GS_GRID = 1.0, 0.5e-3          # the reference's dense grid: the smalle
 JACOBI_STOP, JACOBI_GRID = 0.1, 0.0625e-3
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def reference(stop, grid):
     """One dense reference solve per horizon on the finest grid; coarser steps stride it."""
     n = int(round(stop / grid))
     return solve_reference(load_scenario(SEED, stop_time=stop), times=grid * np.arange(n + 1))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def q_error(fmu_dir, algorithm, order, extrapolation, step, stop, grid):
     sc = load_scenario(SEED, step=step, stop_time=stop, algorithm=algorithm, extrapolation=extrapolation)
     if order is not None:

@@ -3,10 +3,11 @@ import numpy as np
 import pytest
 
 from conftest import SEED
+from hydrocosim.master import co_simulate
+from hydrocosim.master.hold import hold_weights
 from hydrocosim.reference import solve_reference
 from hydrocosim.results import read_csv
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate, hold_weights
 
 JOINTS = ("arm.q[1]", "arm.q[2]", "arm.q[3]")
 

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from conftest import SEED
-from hydrocosim.coupling import IQNILS, Aitken, PIController
+from hydrocosim.master import co_simulate
+from hydrocosim.master.coupling import IQNILS, Aitken
+from hydrocosim.master.step_control import PIController
 from hydrocosim.reference import solve_reference
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
 
 JOINTS = ("arm.q[1]", "arm.q[2]", "arm.q[3]")
 
@@ -21,7 +22,7 @@ def test_interface_solvers_find_a_fixed_point_plain_iteration_cannot(solver):
     b = rng.normal(size=6)
     exact = np.linalg.solve(np.eye(6) - a, b)
     s, x = solver(), np.zeros(6)
-    for k in range(200):
+    for k in range(200):  # noqa: B007 (the iteration count, read after the loop)
         x = s.update(x, a @ x + b)
         if np.linalg.norm(a @ x + b - x) < 1e-12:
             break

@@ -10,10 +10,10 @@ from scipy.optimize import brentq
 from fmu_helpers import Single, one_link_arm
 from hydrocosim.build import build_fmu
 from hydrocosim.cli import main
-from hydrocosim.interfaces import cylinder_variables
-from hydrocosim.physics import fluid, rod, valve
+from hydrocosim.master import co_simulate
+from hydrocosim.models.cylinder import variables as cylinder_variables
+from hydrocosim.physics import fluid, valve
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
 
 SPEC = {v.name: v.start for v in cylinder_variables()}
 HELD = {"q": 1.396, "qd": 0.0, "u": 0.0}
@@ -111,7 +111,8 @@ def test_regularized_orifice_is_turbulent_far_from_and_laminar_near_zero():
     for dp in (1e5, 1e6):
         turbulent = c * math.sqrt(dp)
         assert valve.regularized_orifice_flow(c, dp, 0.0, p_tr) == pytest.approx(turbulent, rel=(p_tr / dp) ** 2)
-    slope = (valve.regularized_orifice_flow(c, 1e-3, 0.0, p_tr) - valve.regularized_orifice_flow(c, -1e-3, 0.0, p_tr)) / 2e-3
+    flow = valve.regularized_orifice_flow
+    slope = (flow(c, 1e-3, 0.0, p_tr) - flow(c, -1e-3, 0.0, p_tr)) / 2e-3
     assert slope == pytest.approx(c / math.sqrt(p_tr), rel=1e-9)  # finite: no infinite slope at dp = 0
     assert valve.regularized_orifice_flow(c, 5e5, 0.0, 0.0) == c * math.sqrt(5e5)  # p_tr = 0: the paper's law
 

@@ -8,8 +8,8 @@ Newton-Euler. Here they are checked against
 - the textbook closed form of the planar two-link arm, and energy conservation.
 """
 import math
-import zlib
 import random
+import zlib
 
 import numpy as np
 import pytest

@@ -24,8 +24,17 @@ import pytest
 from fmu_helpers import Single
 from hydrocosim.build import build_fmu
 from hydrocosim.physics import dynamics as dyn
-from mujoco_chain import (PLANAR, SPATIAL, MujocoChain, floors, mechanism_parameters, model_deviation,
-                          random_chain, random_state, relative_error)
+from mujoco_chain import (
+    PLANAR,
+    SPATIAL,
+    MujocoChain,
+    floors,
+    mechanism_parameters,
+    model_deviation,
+    random_chain,
+    random_state,
+    relative_error,
+)
 
 RTOL = 1e-9
 FLOOR = 1e-3

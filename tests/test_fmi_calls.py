@@ -10,8 +10,13 @@ import fmpy
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException, calloc, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                       fmi2CallbackLoggerTYPE)
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
 
 from hydrocosim.build import STATUS_LAYER, build_fmu, c_compiler, fmu_source_dir
 
@@ -33,7 +38,8 @@ class Raw:
         self.instances = []  # kept: pythonfmu may still refer to them
 
     def _log(self, env, name, status, category, message):
-        self.messages.append((name.decode() if name else "") + " | " + (message.decode(errors="replace") if message else ""))
+        text = message.decode(errors="replace") if message else ""
+        self.messages.append((name.decode() if name else "") + " | " + text)
 
     def text(self):
         out = "\n".join(self.messages)

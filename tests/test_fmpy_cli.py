@@ -16,9 +16,9 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from hydrocosim.build import build_fmu
+from hydrocosim.models import MODELS as REGISTRY
 
-MODELS = [("HydraulicCylinder", None), ("Mechanism", 3), ("ValveProgram", 3), ("JointTrajectory", 3),
-          ("JointPositionController", 3)]
+MODELS = [(name, spec.default_size) for name, spec in REGISTRY.items()]  # every model, built as by default
 SCRIPT = Path(sys.executable).parent / "fmpy"  # the command a user types, installed with fmpy
 FMPY = [str(SCRIPT)] if SCRIPT.is_file() else [sys.executable, "-c", "import sys; from fmpy.cli import main; "
                                                                      "sys.exit(main())"]

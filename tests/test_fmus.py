@@ -11,11 +11,12 @@ from scipy.integrate import solve_ivp
 
 from fmu_helpers import Single
 from hydrocosim.build import build_fmu
-from hydrocosim.fmi2 import FmuArchive, Slave
+from hydrocosim.fmi2 import FmuArchive, FmuInstance
+from hydrocosim.models import MODELS as REGISTRY
 from hydrocosim.physics import dynamics as dyn
 from hydrocosim.physics import kinematics as kin
 
-MODELS = (("HydraulicCylinder", None), ("Mechanism", 1), ("Mechanism", 3), ("Mechanism", 10), ("ValveProgram", 3))
+MODELS = [(name, spec.default_size) for name, spec in REGISTRY.items()] + [("Mechanism", 1), ("Mechanism", 10)]
 
 
 @pytest.mark.parametrize("model,size", MODELS)
@@ -156,7 +157,7 @@ def test_inconsistent_initial_configuration_is_refused_at_initialization(fmu_dir
     for values, cause in (({"V1": 1e-6}, "chamber volume is not positive"), ({"q": 0.0}, "hinges coincide")):
         log = []
         archive = FmuArchive(path)
-        slave = Slave(archive, "G7", log=log)
+        slave = FmuInstance(archive, "G7", log=log)
         try:
             slave.enter_initialization(0.0, None)
             slave.set_real(slave.vr(list(values)), list(values.values()))
@@ -219,10 +220,12 @@ def test_valve_program_triangular_and_table(fmu_dir):
         assert prog.get("u[1]") == pytest.approx(0.5e-6)
 
 
-def test_readme_tables_are_the_declared_interfaces():
-    """The README's FMU tables are printed from hydrocosim.interfaces: they must not drift."""
+def test_fmu_reference_tables_are_the_declared_interfaces():
+    """docs/fmus.md's tables are printed from hydrocosim.models (python -m hydrocosim.fmu_reference): they must
+    not drift, and every registered model has one."""
     from conftest import ROOT
-    from hydrocosim import interfaces as i
-    readme = (ROOT / "README.md").read_text()
-    for variables in (i.cylinder_variables(), i.mechanism_variables(3), i.valve_program_variables(3, i.TABLE_SIZE)):
-        assert i.markdown_table(variables) in readme
+    from hydrocosim.fmu_reference import tables
+    page = (ROOT / "docs" / "fmus.md").read_text()
+    assert len(tables()) == 5
+    for head, table in tables().items():
+        assert head in page and table in page, head

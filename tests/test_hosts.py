@@ -14,8 +14,8 @@ import pytest
 from conftest import IMPEDANCE, ROOT, SEED
 from hydrocosim.cli import main
 from hydrocosim.export import plan_export, ssp_parameter_set
+from hydrocosim.master import co_simulate
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
 
 SHORT = dict(stop_time=0.1, step=1e-4)
 FLAGS = ["--stop", "0.1", "--step", "1e-4"]

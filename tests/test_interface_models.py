@@ -8,15 +8,15 @@ from scipy.integrate import quad, solve_ivp
 
 from conftest import IMPEDANCE, SEED
 from fmu_helpers import Single
-from mujoco_chain import SPATIAL, random_chain
 from hydrocosim.build import build_fmu
 from hydrocosim.errors import SimulationError
-from hydrocosim.interfaces import cylinder_variables
+from hydrocosim.master import co_simulate
+from hydrocosim.models.cylinder import variables as cylinder_variables
 from hydrocosim.physics import dynamics as dyn
 from hydrocosim.physics import hydraulics as hyd
 from hydrocosim.physics import kinematics as kin
 from hydrocosim.scenario import load_scenario
-from hydrocosim.simulation import co_simulate
+from mujoco_chain import SPATIAL, random_chain
 
 JOINTS = ("arm.q[1]", "arm.q[2]", "arm.q[3]")
 

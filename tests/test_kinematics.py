@@ -9,8 +9,8 @@ import random
 import numpy as np
 import pytest
 
-from hydrocosim.physics import kinematics as kin
 from hydrocosim.physics import hydraulics as hy
+from hydrocosim.physics import kinematics as kin
 
 # the paper's three cylinders: (a_{k-1}, L_{k-1}, b_k, d_k)
 G1 = ((0.25, 0.0, 0.0), (0.0, 0.0, 0.0), (0.25, 0.0, 0.0), 0.395)

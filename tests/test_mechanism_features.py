@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from fmu_helpers import Single
-from mujoco_chain import SPATIAL, random_chain
 from hydrocosim.build import build_fmu
 from hydrocosim.physics import dynamics as dyn
 from hydrocosim.physics import kinematics as kin
+from mujoco_chain import SPATIAL, random_chain
 
 
 def spatial_chain(rng, n):
@@ -52,7 +52,8 @@ def test_mechanism_fmu_payload_and_tool_pose(fmu_dir):
     with Single(path, inputs=torques) as bare, Single(path, parameters={"m_payload": 20.0}, inputs=torques) as held:
         yaw = bare.get("rpy_tip[3]")
         assert yaw == pytest.approx(math.remainder(sum(q0), 2 * math.pi), abs=1e-12)
-        assert bare.get("rpy_tip[1]") == pytest.approx(0.0, abs=1e-12) and held.get("rpy_tip[2]") == pytest.approx(0.0, abs=1e-12)
+        assert bare.get("rpy_tip[1]") == pytest.approx(0.0, abs=1e-12)
+        assert held.get("rpy_tip[2]") == pytest.approx(0.0, abs=1e-12)
         angles = np.cumsum(q0)
         tip = 0.8 * np.array([np.cos(angles).sum(), np.sin(angles).sum()])
         assert [bare.get("p_tip[1]"), bare.get("p_tip[2]")] == pytest.approx(list(tip), abs=1e-12)

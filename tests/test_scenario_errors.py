@@ -74,8 +74,8 @@ def test_algebraic_loop_is_refused():
     from pathlib import Path
 
     from hydrocosim.errors import InputError
+    from hydrocosim.master import propagation_levels
     from hydrocosim.scenario import Connection, Instance, Scenario, Settings, Variable
-    from hydrocosim.simulation import propagation_levels
 
     def unit(name):
         return Instance(name, None, None, Path(f"{name}.fmu"),

@@ -138,7 +138,8 @@ def test_failed_case_does_not_stop_the_others(tmp_path, fmu_dir):
 ])
 def test_bad_study_stops_before_any_case(tmp_path, capsys, study, key):
     if "random" in study:
-        study = study.replace('{ values = [0.8e-6, 1.2e-6] }', '{ distribution = "uniform", low = 0.8e-6, high = 1.2e-6 }')
+        study = study.replace('{ values = [0.8e-6, 1.2e-6] }',
+                              '{ distribution = "uniform", low = 0.8e-6, high = 1.2e-6 }')
         study = study.replace('{ values = [1.0e9, 1.6e9] }', '{ distribution = "log-uniform", low = 1e9, high = 2e9 }')
         study = study.replace('{ range = [5.0, 7.0], count = 2 }', '{ distribution = "normal", mean = 6.0, std = 0.3 }')
     path = study_file(tmp_path, study)

@@ -7,6 +7,8 @@ from .build import DEFAULT_FMU_DIR, PACKAGE_DIR, build_fmu
 from .errors import InputError, SimulationError
 
 SEED = "seed_three_link.toml"
+RUN_OPTIONS = ("coupling", "coupling_tolerance", "max_iterations", "adaptive", "error_tolerance", "min_step",
+               "max_step", "energy_correction")
 
 
 def default_scenario():
@@ -26,16 +28,28 @@ def _positive(text):
     return value
 
 
-def _parser():
-    p = argparse.ArgumentParser(prog="hydrocosim", description="Hydraulic cylinders and multi-link mechanisms "
-                                "as FMI 2.0 co-simulation units")
-    sub = p.add_subparsers(dest="command", required=True)
+def _option(text):
+    """KEY=VALUE of --algorithm-option: the value as a TOML value would read (number, true/false, text)."""
+    import tomllib
+    key, sep, value = text.partition("=")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"must be KEY=VALUE, got {text!r}")
+    try:
+        return key, tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        return key, value
+
+
+def _run_parser(sub):
     run = sub.add_parser("run", help="co-simulate a scenario (default: the paper's example)")
     run.add_argument("scenario", nargs="?", help="scenario TOML file (default: the seed scenario)")
     run.add_argument("--out", help="output folder (default: results/<scenario name>)")
     run.add_argument("--step", type=_positive, help="communication step, s")
     run.add_argument("--stop", type=_positive, help="stop time, s")
-    run.add_argument("--algorithm", choices=["jacobi", "gauss-seidel", "iterative"])
+    run.add_argument("--algorithm", help="a registered algorithm (jacobi, gauss-seidel, iterative, or a plug-in's), "
+                                         "or module:Class for an experiment")
+    run.add_argument("--algorithm-option", type=_option, action="append", default=[], metavar="KEY=VALUE",
+                     help="a keyword argument of the algorithm (repeatable)")
     run.add_argument("--extrapolation", type=int, choices=[0, 1, 2], help="input extrapolation order")
     run.add_argument("--propagation", choices=["feedthrough", "after-step"],
                      help="outputs at a communication point: resolved through feedthrough (default) or as read "
@@ -52,6 +66,13 @@ def _parser():
     run.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where FMUs are built (default: build/fmus)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--no-plots", action="store_true", help="write results.csv only")
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="hydrocosim", description="Hydraulic cylinders and multi-link mechanisms "
+                                "as FMI 2.0 co-simulation units")
+    sub = p.add_subparsers(dest="command", required=True)
+    _run_parser(sub)
     ref = sub.add_parser("reference", help="solve a scenario as one stiff ODE system (the yardstick)")
     ref.add_argument("scenario", nargs="?", help="scenario TOML file (default: the seed scenario)")
     ref.add_argument("--out", help="output folder (default: results/<scenario name>)")
@@ -104,25 +125,48 @@ def _progress(enabled):
     return update, bar.close
 
 
-def cmd_run(args):
-    from .plots import scenario_figures
+def _run_scenario(args):
+    from . import plugins
     from .scenario import load_scenario
-    from .simulation import co_simulate
-    options = {k: getattr(args, k) for k in ("coupling", "coupling_tolerance", "max_iterations", "adaptive",
-                                               "error_tolerance", "min_step", "max_step", "energy_correction")
-               if getattr(args, k) is not None}
+    if args.algorithm is not None:
+        try:
+            plugins.algorithm_class(args.algorithm)
+        except InputError as error:
+            raise InputError(f"--algorithm: {error.args[0]}") from None
+    options = {k: getattr(args, k) for k in RUN_OPTIONS if getattr(args, k) is not None}
     if options.get("max_iterations", 1) < 1:
         raise InputError("--max-iterations: must be a positive integer")
-    scenario = load_scenario(args.scenario or default_scenario(), step=args.step, stop_time=args.stop,
-                             algorithm=args.algorithm, extrapolation=args.extrapolation,
-                             propagation=args.propagation, **options)
+    if args.algorithm_option:
+        options["algorithm_options"] = dict(args.algorithm_option)
+    return load_scenario(args.scenario or default_scenario(), step=args.step, stop_time=args.stop,
+                         algorithm=args.algorithm, extrapolation=args.extrapolation, propagation=args.propagation,
+                         **options)
+
+
+def _print_stats(s):
+    print(f"{s['steps']} steps of {s['step']:g} s ({s['algorithm']}, extrapolation {s['extrapolation']}): "
+          f"wall {s['wall_time']:.2f} s, in FMUs {s['fmu_time']:.2f} s, in the master {s['master_time']:.2f} s")
+    print(f"coupling iterations {s['iterations']} (unconverged steps {s['unconverged_steps']}), rejected steps "
+          f"{s['rejected_steps']}, energy residual at the power bonds {s['energy_residual']:.3g} J")
+
+
+def cmd_run(args):
+    from .build import fmu_paths
+    from .master import co_simulate
+    from .plots import scenario_figures
+    scenario = _run_scenario(args)
     out = _out_dir(args, scenario)
-    stale = [out / "results.csv", out / "results.partial.csv"] + (list(out.glob("fig[34]_*.png")) if out.is_dir() else [])
+    stale = [out / "results.csv", out / "results.partial.csv"]
+    stale += list(out.glob("fig[34]_*.png")) if out.is_dir() else []
     for path in stale:  # nothing of an earlier run may pass for this run's output
         path.unlink(missing_ok=True)
+    fmus = fmu_paths(scenario, args.fmu_dir)
+    st = scenario.settings
+    print(f"running {scenario.path.name}: {st.stop_time - st.start_time:g} s at {st.step:g} s ({st.algorithm})",
+          flush=True)
     update, close = _progress(not args.no_progress)
     try:
-        results = co_simulate(scenario, fmu_dir=args.fmu_dir, progress=update)
+        results = co_simulate(scenario, fmus, progress=update)
     except SimulationError as error:
         close()
         partial = error.args[1].write_csv(out / "results.csv") if len(error.args) > 1 else None
@@ -132,16 +176,11 @@ def cmd_run(args):
         where = f"; results up to the failure in {partial}" if partial else ""
         raise SimulationError(f"{scenario.path}: {error.args[0]}{where}") from None
     close()
-    path = results.write_csv(out / "results.csv")
-    print(f"wrote {path}")
+    print(f"wrote {results.write_csv(out / 'results.csv')}")
     if not args.no_plots:
         for fig in scenario_figures(results, scenario, out):
             print(f"wrote {fig}")
-    s = results.stats
-    print(f"{s['steps']} steps of {s['step']:g} s ({s['algorithm']}, extrapolation {s['extrapolation']}): "
-          f"wall {s['wall_time']:.2f} s, in FMUs {s['fmu_time']:.2f} s, in the master {s['master_time']:.2f} s")
-    print(f"coupling iterations {s['iterations']} (unconverged steps {s['unconverged_steps']}), rejected steps "
-          f"{s['rejected_steps']}, energy residual at the power bonds {s['energy_residual']:.3g} J")
+    _print_stats(results.stats)
     return 0
 
 

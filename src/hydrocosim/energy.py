@@ -1,8 +1,8 @@
 """The energy balance of a run after the valves close: kinetic + gravity + locked-fluid energy."""
 import numpy as np
 
+from .models.mechanism import chain
 from .physics import dynamics as dyn
-from .reference import chain_of
 
 
 def energy_change(results, scenario, after):
@@ -18,10 +18,10 @@ def energy_change(results, scenario, after):
     change = np.zeros(int(late.sum()))
     for inst in scenario.instances.values():
         if inst.model == "Mechanism":
-            chain, gravity = chain_of(inst)
+            links, gravity = chain(inst.values(), inst.size)
             e_kin = results[f"{inst.name}.E_kin"][late]
             qs = np.column_stack([results[f"{inst.name}.q[{k}]"][late] for k in range(1, inst.size + 1)])
-            potential = np.array([dyn.potential_energy(chain, list(q), gravity) for q in qs])
+            potential = np.array([dyn.potential_energy(links, list(q), gravity) for q in qs])
             kinetic += e_kin
             change += (e_kin - e_kin[0]) + (potential - potential[0])
         elif inst.model == "HydraulicCylinder":

@@ -17,13 +17,13 @@ import tempfile
 import uuid
 import zipfile
 from pathlib import Path
-from xml.etree.ElementTree import Element, SubElement, tostring
 from xml.dom.minidom import parseString
+from xml.etree.ElementTree import Element, SubElement, tostring
 
-from .build import DEFAULT_FMU_DIR, build_fmu
+from .build import DEFAULT_FMU_DIR, fmu_paths
 from .errors import InputError
+from .master.topology import power_bonds, propagation_levels
 from .scenario import Connection
-from .simulation import power_bonds, propagation_levels
 
 # the host of each target and what its master does at a communication point
 TARGETS = {"osp": ("libcosim", "after-step"), "ssp": ("SSP runners (libcosim)", "after-step"),
@@ -83,12 +83,6 @@ def plan_export(scenario, target, interface_models=True):
     return ExportPlan(hosted, note)
 
 
-def _fmu_files(scenario, fmu_dir):
-    """{instance name: FMU path}, building the built-in models."""
-    return {inst.name: Path(inst.fmu_path or build_fmu(inst.model, inst.size, fmu_dir))
-            for inst in scenario.instances.values()}
-
-
 def _values(inst):
     """(name, type, value) of every parameter and fixed input the scenario sets."""
     out = []
@@ -123,7 +117,7 @@ def export_osp(scenario, out_dir, fmu_dir=DEFAULT_FMU_DIR):
     returns the XML's path."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    files = _fmu_files(scenario, fmu_dir)
+    files = fmu_paths(scenario, fmu_dir)
     root = Element("OspSystemStructure", {"xmlns": "http://opensimulationplatform.com/MSMI/OSPSystemStructure",
                                           "version": "0.1"})
     SubElement(root, "StartTime").text = repr(scenario.settings.start_time)
@@ -159,7 +153,7 @@ SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 def export_ssp(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
     """Write an SSP 1.0 archive for a scenario as plan_export gives it; returns its path."""
     out_file = Path(out_file)
-    files = _fmu_files(scenario, fmu_dir)
+    files = fmu_paths(scenario, fmu_dir)
     name = scenario.path.stem
     root = Element("ssd:SystemStructureDescription", {"xmlns:ssd": SSD, "xmlns:ssc": SSC, "xmlns:ssv": SSV,
                                                       "version": "1.0", "name": name})
@@ -221,49 +215,69 @@ def export_container(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
     fmpy's container; returns its path.
 
     Every recorded variable becomes an output named '<instance>.<variable>', every parameter the scenario
-    sets a parameter of the same name; connections are listed in feedthrough order.
+    sets a parameter of the same name; connections are listed in feedthrough order. The container carries
+    the runtime of the platforms every FMU inside has a binary for, and only those.
     """
-    import attrs
-    from fmpy import read_model_description
     from fmpy.container_fmu import Configuration
-    from fmpy.container_fmu.cli import create_container_fmu
-    from fmpy.container_fmu.config import Component, Connection
-    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable, Unknown
 
     out_file = Path(out_file)
-    files = _fmu_files(scenario, fmu_dir)
-    st = scenario.settings
-    descriptions = {}
-    components = {}
-    for inst in scenario.instances.values():
-        if files[inst.name] not in descriptions:
-            descriptions[files[inst.name]] = read_model_description(str(files[inst.name]))
-        components[inst.name] = Component(name=inst.name, filename=files[inst.name],
-                                          modelDescription=descriptions[files[inst.name]])
+    files = fmu_paths(scenario, fmu_dir)
     if len({f.stem for f in files.values()}) != len(set(files.values())):
         raise InputError(f"{scenario.path}: instances: container needs FMU files with distinct names")
+    components = _container_components(scenario, files)
+    md = _container_description(scenario, components)
+    mappings = _container_variables(scenario, md, components)
+    config = Configuration(parallelDoStep=False, modelDescription=md, components=list(components.values()),
+                           connections=_container_connections(scenario, components), variableMappings=mappings)
+    platforms = set.intersection(*(_platforms(f) for f in set(files.values())))
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    _pack_container(config, out_file, platforms)
+    return out_file
 
-    def variable(inst_name, var_name):
-        md = components[inst_name].modelDescription
-        return next(v for v in md.modelVariables if v.name == var_name)
 
+def _platforms(fmu):
+    """The binaries/<platform> folders of an FMU file."""
+    with zipfile.ZipFile(fmu) as z:
+        return {n.split("/")[1] for n in z.namelist() if n.startswith("binaries/") and n.count("/") >= 2}
+
+
+def _container_components(scenario, files):
+    from fmpy import read_model_description
+    from fmpy.container_fmu.config import Component
+    descriptions = {path: read_model_description(str(path)) for path in set(files.values())}
+    return {name: Component(name=name, filename=path, modelDescription=descriptions[path])
+            for name, path in files.items()}
+
+
+def _variable(components, inst_name, var_name):
+    return next(v for v in components[inst_name].modelDescription.modelVariables if v.name == var_name)
+
+
+def _container_description(scenario, components):
+    """The container's model description: header, units of the FMUs inside, the scenario's experiment, time."""
+    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable
+    st = scenario.settings
     md = ModelDescription(fmiVersion="2.0", modelName=scenario.path.stem, instantiationToken=f"{{{uuid.uuid4()}}}",
                           description=scenario.description or f"hydrocosim container of {scenario.path.name}",
                           generationTool="hydrocosim", variableNamingConvention="structured")
     md.coSimulation = CoSimulation(modelIdentifier="container_fmu", fixedInternalStepSize=st.step,
                                    canHandleVariableCommunicationStepSize=True)
-    units = {}
-    for d in descriptions.values():
-        units.update({u.name: u for u in d.unitDefinitions})
+    units = {u.name: u for c in components.values() for u in c.modelDescription.unitDefinitions}
     md.unitDefinitions = [units[k] for k in sorted(units)]
     md.defaultExperiment = DefaultExperiment(startTime="0.0", stopTime=repr(st.stop_time), stepSize=repr(st.step))
     # the container's runtime addresses its variables as value reference - 1: vr 0 is time
     md.modelVariables.append(ModelVariable(name="time", type="Real", causality="independent",
                                            variability="continuous", description="simulation time"))
+    return md
+
+
+def _container_variables(scenario, md, components):
+    """The parameters and fixed inputs the scenario sets, and the recorded outputs, mapped to the FMUs inside."""
+    from fmpy.model_description import ModelVariable, Unknown
     mappings = {}
     for inst in scenario.instances.values():
         for pname, kind, value in _values(inst):
-            src = variable(inst.name, pname)
+            src = _variable(components, inst.name, pname)
             causality = "parameter" if src.causality == "parameter" else "input"
             v = ModelVariable(name=f"{inst.name}.{pname}", type=src.type, causality=causality,
                               variability="fixed" if causality == "parameter" else "continuous",
@@ -272,7 +286,7 @@ def export_container(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
             md.modelVariables.append(v)
             mappings[v] = [(components[inst.name], src)]
     for inst_name, var_name in scenario.record:
-        src = variable(inst_name, var_name)
+        src = _variable(components, inst_name, var_name)
         v = ModelVariable(name=f"{inst_name}.{var_name}", type=src.type, causality="output",
                           variability="continuous", initial="calculated")
         v.unit = src.unit
@@ -280,20 +294,35 @@ def export_container(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
         md.outputs.append(Unknown(variable=v))
         md.initialUnknowns.append(Unknown(variable=v))
         mappings[v] = [(components[inst_name], src)]
+    return mappings
+
+
+def _container_connections(scenario, components):
+    import attrs
+    from fmpy.container_fmu.config import Connection
+
     def connector(inst_name, var_name):
         # fmpy writes a connection's type unconverted: FMI 2 "Real" must read "Float64" in container.json
-        v = variable(inst_name, var_name)
+        v = _variable(components, inst_name, var_name)
         return attrs.evolve(v, type={"Real": "Float64", "Integer": "Int32"}.get(v.type, v.type))
 
-    connections = [Connection(startElement=components[c.src[0]], startConnectors=[connector(*c.src)],
-                              endElement=components[c.dst[0]], endConnectors=[connector(*c.dst)])
-                   for c in _ordered_connections(scenario)]
-    config = Configuration(parallelDoStep=False, modelDescription=md, components=list(components.values()),
-                           connections=connections, variableMappings=mappings)
-    out_file.parent.mkdir(parents=True, exist_ok=True)
+    return [Connection(startElement=components[c.src[0]], startConnectors=[connector(*c.src)],
+                       endElement=components[c.dst[0]], endConnectors=[connector(*c.dst)])
+            for c in _ordered_connections(scenario)]
+
+
+def _pack_container(config, out_file, platforms):
+    """fmpy's container FMU written to out_file, keeping the binaries of the given platforms only."""
+    from fmpy.container_fmu.cli import create_container_fmu
     with tempfile.TemporaryDirectory(prefix="hydrocosim_container_") as tmp:
         partial = Path(tmp) / out_file.name
         (Path(tmp) / "unzip").mkdir()  # create_container_fmu empties it first
         create_container_fmu(config, Path(tmp) / "unzip", partial)
-        shutil.move(partial, out_file)
-    return out_file
+        kept = Path(tmp) / f"kept_{out_file.name}"
+        with zipfile.ZipFile(partial) as old, zipfile.ZipFile(kept, "w", zipfile.ZIP_DEFLATED) as new:
+            for info in old.infolist():
+                parts = info.filename.split("/")
+                if parts[0] == "binaries" and len(parts) > 2 and parts[1] not in platforms:
+                    continue
+                new.writestr(info, old.read(info))
+        shutil.move(kept, out_file)

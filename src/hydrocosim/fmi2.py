@@ -1,5 +1,5 @@
-"""FMI 2.0 co-simulation slaves through fmpy's FMU2Slave, with a logger that keeps each
-instance's messages and a clock on the time spent inside FMU calls."""
+"""FMI 2.0 co-simulation instances through fmpy's FMU2Slave, with a logger that keeps each
+instance's messages, a clock on the time spent inside FMU calls, and failures that name the call."""
 import ctypes
 import shutil
 import sys
@@ -8,9 +8,14 @@ import time
 from pathlib import Path
 
 from fmpy import extract, read_model_description
-from fmpy.fmi1 import calloc, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi1 import FMICallException, calloc, free
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -29,7 +34,18 @@ class FmuArchive:
         shutil.rmtree(self._tmp, ignore_errors=True)
 
 
-class Slave:
+class FmuCallError(FMICallException):
+    """An FMI call an instance refused: names the instance, the call, its status and what the FMU logged
+    during that call (fmpy's FMICallException, with .function and .status)."""
+
+    def __init__(self, instance, function, status, messages):
+        super().__init__(function, status)
+        self.instance, self.messages = instance, messages
+        because = messages[-1] if messages else "(the FMU logged no message)"
+        self.args = (f"{self.args[0].rstrip('.').replace(function, f'{function} of {instance}', 1)}: {because}",)
+
+
+class FmuInstance:
     """One instance of an FMU with batched real get/set and its own message log."""
 
     def __init__(self, archive, name, logging_on=True, log=None):
@@ -52,9 +68,13 @@ class Slave:
             addLoggerProxy(ctypes.byref(self._callbacks))
         except ImportError:  # older fmpy: messages arrive unformatted
             pass
-        saved_path = list(sys.path)
+        saved_path, logged = list(sys.path), len(self.messages)
         try:
             self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        except Exception:  # fmi2Instantiate returned NULL: the FMU said why, if it could
+            error = FmuCallError(name, "fmi2Instantiate", 4, [m for s, m in self.messages[logged:] if s != "OK"])
+            error.args = (error.args[0].replace("failed with status 4 (fatal)", "returned NULL"),)
+            raise error from None
         finally:
             # pythonfmu puts the FMU's resources first on sys.path for good; that would shadow
             # the process's own packages (pythonfmu itself) from then on
@@ -71,8 +91,12 @@ class Slave:
 
     def _timed(self, func, *args):
         t0 = time.perf_counter()
+        logged = len(self.messages)
         try:
             return func(*args)
+        except FMICallException as error:  # say which call and why, from the messages of this call
+            raise FmuCallError(self.name, error.function, error.status,
+                               [m for s, m in self.messages[logged:] if s != "OK"]) from None
         finally:
             self.fmu_time += time.perf_counter() - t0
 
@@ -86,11 +110,11 @@ class Slave:
         self._timed(self._fmu.setInteger, vrs, values)
 
     def enter_initialization(self, start_time, stop_time):
-        self._fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
-        self._fmu.enterInitializationMode()
+        self._timed(lambda: self._fmu.setupExperiment(startTime=start_time, stopTime=stop_time))
+        self._timed(self._fmu.enterInitializationMode)
 
     def exit_initialization(self):
-        self._fmu.exitInitializationMode()
+        self._timed(self._fmu.exitInitializationMode)
 
     def do_step(self, t, h):
         self._timed(self._fmu.doStep, t, h)
@@ -102,13 +126,13 @@ class Slave:
         self._timed(self._fmu.setFMUstate, state)
 
     def free_state(self, state):
-        self._fmu.freeFMUstate(state)
+        self._timed(self._fmu.freeFMUstate, state)
 
     def serialize_state(self, state):
-        return bytes(self._fmu.serializeFMUstate(state))
+        return bytes(self._timed(self._fmu.serializeFMUstate, state))
 
     def deserialize_state(self, data):
-        return self._fmu.deSerializeFMUstate(data)
+        return self._timed(self._fmu.deSerializeFMUstate, data)
 
     def last_error(self):
         """The most recent message with status above OK, or the most recent message."""

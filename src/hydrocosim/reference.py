@@ -10,7 +10,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .errors import InputError
-from .interfaces import CYLINDER_SWITCHES, TABLE
+from .models import cylinder as cylinder_model
+from .models import mechanism as mechanism_model
+from .models.valve_program import TABLE
 from .physics import dynamics as dyn
 from .physics import hydraulics as hyd
 from .physics import kinematics as kin
@@ -19,35 +21,21 @@ from .results import Results
 
 
 class CylinderParameters:
-    """The parameters of one cylinder as attributes, with its geometry."""
+    """The parameters of one cylinder as attributes, with its geometry (as its FMU derives them)."""
 
     def __init__(self, inst):
-        p = inst.parameter
+        p = inst.values()
         for name in ("d", "F1", "F2", "V1", "V2", "mu", "E", "rho", "p_supply", "p_tank", "p1_0", "p2_0"):
-            setattr(self, name, p(name))
-        vec = lambda n: tuple(p(f"{n}[{i}]") for i in (1, 2, 3))  # noqa: E731
-        self.a, self.L, self.b = vec("a"), vec("L"), vec("b")
-        self.C = kin.rpy_matrix(vec("rpy"))
+            setattr(self, name, p[name])
+        self.a, self.L, self.b, _, self.C = cylinder_model.geometry(p)
 
     def kinematics(self, q):
         return kin.cylinder_kinematics(q, self.a, self.L, self.b, self.d, self.C)
 
 
 def chain_of(inst):
-    """The dyn.Chain and gravity of a Mechanism instance."""
-    p, n = inst.parameter, inst.size
-    vec = lambda n_, k: tuple(p(f"{n_}[{k},{j}]") for j in (1, 2, 3))  # noqa: E731
-    inertias = []
-    for k in range(1, n + 1):
-        xx, yy, zz = p(f"Ixx[{k}]"), p(f"Iyy[{k}]"), p(f"Izz[{k}]")
-        xy, xz, yz = p(f"Ixy[{k}]"), p(f"Ixz[{k}]"), p(f"Iyz[{k}]")
-        inertias.append(((xx, xy, xz), (xy, yy, yz), (xz, yz, zz)))
-    chain = dyn.Chain([vec("L", k) for k in range(1, n + 1)], [p(f"m[{k}]") for k in range(1, n + 1)],
-                      [vec("c", k) for k in range(1, n + 1)], inertias,
-                      [kin.rpy_matrix(vec("rpy", k)) for k in range(1, n + 1)],
-                      tuple(p(f"tip[{j}]") for j in (1, 2, 3)))
-    chain = dyn.with_payload(chain, p("m_payload"), chain.tip)
-    return chain, tuple(p(f"g[{j}]") for j in (1, 2, 3))
+    """The dyn.Chain and gravity of a Mechanism instance (as its FMU builds them)."""
+    return mechanism_model.chain(inst.values(), inst.size)
 
 
 def program_of(inst):
@@ -90,7 +78,7 @@ class MonolithicModel:
         for inst in scenario.instances.values():
             if inst.model != "HydraulicCylinder":
                 continue
-            beyond = [name for name in CYLINDER_SWITCHES if inst.parameter(name) != 0]
+            beyond = [name for name in cylinder_model.SWITCHES if inst.parameter(name) != 0]
             if beyond:
                 raise fail(f"instances.{inst.name}.parameters.{beyond[0]}: the monolithic reference is the paper's "
                            f"model; it has no effects beyond it (end stops, friction, leakage, ...)")

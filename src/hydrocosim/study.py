@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import interfaces
 from .errors import InputError
+from .scenario import instance_problem
 
 METHODS = ("grid", "random")
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform")
@@ -140,7 +140,8 @@ def _distribution(path, where, spec):
     needs = {"uniform": ("low", "high"), "log-uniform": ("low", "high"), "normal": ("mean", "std")}[kind]
     extra = set(spec) - set(needs) - {"distribution"}
     if extra:
-        _fail(path, f"{where}.{sorted(extra)[0]}", f"unknown key for a {kind} distribution; it takes {', '.join(needs)}")
+        _fail(path, f"{where}.{sorted(extra)[0]}",
+              f"unknown key for a {kind} distribution; it takes {', '.join(needs)}")
     for n in needs:
         if n not in spec:
             _fail(path, f"{where}.{n}", f"missing: a {kind} distribution needs {' and '.join(needs)}")
@@ -196,12 +197,11 @@ def case_scenario(scenario, values):
         if problem:
             raise InputError(f"{inst_name}.{pname} = {value:.6g}: must be {problem}")
         inst.parameters[pname] = float(value)
-    for inst in sc.instances.values():
-        check = interfaces.MODELS[inst.model].get("check") if inst.model else None
-        if check:
-            in_force = {n: inst.parameter(n) for n, v in inst.variables.items() if v.causality == "parameter"}
-            for pname, allowed in check(in_force)[:1]:
-                raise InputError(f"{inst.name}.{pname} = {in_force[pname]!r}: must be {allowed}")
+    for inst in sc.instances.values():  # what the FMU would refuse at its start, as the loader checks it
+        problem = instance_problem(sc, inst)
+        if problem:
+            raise InputError(f"{inst.name}.{problem[0].removeprefix('parameters').lstrip('.') or 'parameters'}: "
+                             f"{problem[1]}")
     return sc
 
 

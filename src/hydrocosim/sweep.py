@@ -10,7 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .build import DEFAULT_FMU_DIR, build_fmu
+from .build import DEFAULT_FMU_DIR, fmu_paths
 from .errors import InputError, SimulationError
 from .study import case_scenario, metric
 
@@ -23,11 +23,10 @@ _WORKER_FMUS = {}
 def fmu_bundle(scenario, fmu_dir=DEFAULT_FMU_DIR):
     """{file name: bytes} of every FMU the scenario needs, and {instance: file name}."""
     files, placement = {}, {}
-    for inst in scenario.instances.values():
-        path = Path(inst.fmu_path or build_fmu(inst.model, inst.size, fmu_dir))
+    for inst_name, path in fmu_paths(scenario, fmu_dir).items():
         name = f"{hashlib.sha256(str(path).encode()).hexdigest()[:8]}_{path.name}"
         files.setdefault(name, path.read_bytes())
-        placement[inst.name] = name
+        placement[inst_name] = name
     return files, placement
 
 
@@ -48,7 +47,7 @@ def _archives(files):
 
 def run_case(scenario, index, values, metrics, bundle):
     """One case: the scenario with `values`, co-simulated; a row of parameters, metrics, status, error."""
-    from .simulation import co_simulate
+    from .master import co_simulate
     files, placement = bundle
     row = {"case": index, **{f"{k[0]}.{k[1]}": v for k, v in values.items()},
            **{name: float("nan") for name in metrics}, "status": "ok", "error": "", "wall_time": 0.0}
@@ -56,9 +55,8 @@ def run_case(scenario, index, values, metrics, bundle):
     try:
         sc = case_scenario(scenario, values)
         loaded = _archives(files)
-        for inst in sc.instances.values():
-            inst.fmu_path = loaded[placement[inst.name]][0]
-        results = co_simulate(sc, archives={path: archive for path, archive in loaded.values()})
+        fmus = {name: loaded[placement[name]][0] for name in sc.instances}
+        results = co_simulate(sc, fmus, archives={path: archive for path, archive in loaded.values()})
         for name, spec in metrics.items():
             row[name] = metric(results, spec)
     except InputError as error:

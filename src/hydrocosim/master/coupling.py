@@ -1,4 +1,4 @@
-"""Numerics of the coupling, apart from FMI: interface fixed-point solvers and the step controller."""
+"""Interface fixed-point solvers of the iterative coupling, apart from FMI: x = H(x) for the held inputs x."""
 import numpy as np
 
 
@@ -50,26 +50,3 @@ class IQNILS:
 
 
 SOLVERS = {"aitken": Aitken, "iqn-ils": IQNILS}
-
-
-class PIController:
-    """Communication-step control from a scaled error estimate (err <= 1 accepts), after Gustafsson:
-    h_new = h * safety * err^(-kI) * (err_prev / err)^(kP), bounded in growth and by [h_min, h_max]."""
-
-    def __init__(self, order, h_min, h_max, safety=0.9, grow=2.0, shrink=0.2):
-        self.k_i, self.k_p = 0.3 / (order + 1), 0.4 / (order + 1)
-        self.order, self.h_min, self.h_max = order, h_min, h_max
-        self.safety, self.grow, self.shrink = safety, grow, shrink
-        self.err_prev = 1.0
-
-    def accept(self, h, err):
-        """The next step after an accepted step of size h with scaled error err <= 1."""
-        err = max(err, 1e-10)
-        factor = self.safety * err ** -self.k_i * (self.err_prev / err) ** self.k_p
-        self.err_prev = err
-        return float(np.clip(h * min(self.grow, max(self.shrink, factor)), self.h_min, self.h_max))
-
-    def reject(self, h, err):
-        """The retry step after a rejected step of size h with scaled error err > 1."""
-        factor = max(self.shrink, self.safety * err ** (-1.0 / (self.order + 1)))
-        return float(max(self.h_min, h * min(factor, 0.9)))

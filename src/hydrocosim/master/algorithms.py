@@ -1,0 +1,91 @@
+"""The built-in coupling algorithms, each registered under its name (pyproject.toml, hydrocosim.algorithms)."""
+import numpy as np
+
+from .algorithm import Algorithm, StepResult
+from .coupling import SOLVERS
+from .system import FmuError
+
+
+class Jacobi(Algorithm):
+    """Every unit steps from the same communication point, its inputs held by the hold rule on past points."""
+
+    def step(self, system, t, h):
+        held = np.zeros(system.n_connections)
+        explicit = system.extrapolated(t, h)
+        for name in system.units:
+            idx = system.inputs_of(name)
+            held[idx] = explicit[idx]
+            system.set_inputs(name, held, h)
+            system.do_step(name, t, h)
+        return StepResult(held)
+
+
+class GaussSeidel(Algorithm):
+    """The units step in the scenario's order, each holding the fresh end-of-step outputs of those stepped
+    before it (with the past points, by the hold rule) and the extrapolated past of the others."""
+
+    def step(self, system, t, h):
+        hist = system.history
+        w_fresh = hist.weights(t, h, fresh=True)
+        explicit = system.extrapolated(t, h)
+        held = np.zeros(system.n_connections)
+        fresh, stepped = {}, set()
+        for name in system.order:
+            for i in system.inputs_of(name):
+                held[i] = (w_fresh[0] * fresh[i] + hist.combine(w_fresh[1:], i) if system.source(i) in stepped
+                           else explicit[i])
+            system.set_inputs(name, held, h)
+            system.do_step(name, t, h)
+            stepped.add(name)
+            fresh.update(system.outputs(name))
+        return StepResult(held)
+
+
+class Iterative(Algorithm):
+    """Strong coupling: the step is repeated with rollback until the held inputs equal the hold rule applied
+    to the end-of-step outputs (within coupling_tolerance), the interface solver (IQN-ILS or Aitken) proposing
+    each next iterate. An iterate an FMU refuses is backed off towards the last accepted one; a refused
+    extrapolated predictor is replaced by the held last values."""
+
+    needs_rollback = True
+
+    def __init__(self, settings, **options):
+        super().__init__(settings, **options)
+        self.solver = SOLVERS[settings.coupling]()
+
+    def step(self, system, t, h):
+        st, hist = self.settings, system.history
+        w_fresh = hist.weights(t, h, fresh=True)
+        x = system.extrapolated(t, h)
+        self.solver.reset()
+        values = np.zeros(len(x))
+        x_ok = None  # the last iterate every FMU accepted
+        for it in range(1, st.max_iterations + 1):
+            if it > 1:
+                system.rollback()
+            try:
+                system.step_all(x, t, h)
+            except FmuError as refused:
+                x = self.back_off(x, x_ok, hist.latest, refused)
+                continue
+            x_ok = x.copy()
+            system.propagate(values)
+            hx = w_fresh[0] * values + hist.combine(w_fresh[1:])
+            if np.max(np.abs(hx - x) / hist.scale(hx)) <= st.coupling_tolerance:
+                return StepResult(x, it)
+            x = self.solver.update(x, hx)
+        if x_ok is not None and not np.array_equal(x, x_ok):  # end on a step the FMUs completed
+            system.rollback()
+            system.step_all(x_ok, t, h)
+            x = x_ok
+        return StepResult(x, st.max_iterations, converged=False)
+
+    @staticmethod
+    def back_off(x, x_ok, latest, refused):
+        """The next iterate after a refused one: halfway to the last accepted one, or, if the predictor itself
+        was refused, the held last values; if even those were refused, the step fails."""
+        if x_ok is not None:
+            return x_ok + 0.5 * (x - x_ok)
+        if not np.array_equal(x, latest):
+            return latest.copy()
+        raise refused

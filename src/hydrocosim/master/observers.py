@@ -1,0 +1,91 @@
+"""Observers: what the execution tells at each communication point and each accepted step, and what they
+keep: the recorded variables, the energy at the power bonds, progress."""
+import numpy as np
+
+from .topology import power_bonds
+
+
+class Observer:
+    """Told of the start, of every communication point reached (the step may still be rejected) and of every
+    accepted step."""
+
+    def started(self, system, t):
+        pass
+
+    def communicated(self, system, t):
+        pass
+
+    def accepted(self, system, t):
+        pass
+
+
+class Recorder(Observer):
+    """The scenario's recorded variables at every accepted communication point."""
+
+    def __init__(self, scenario):
+        self.names = [f"{i}.{v}" for i, v in scenario.record]
+        self.times, self.rows, self.pending = [], [], None
+        self.plan = None
+
+    def started(self, system, t):
+        plan = {}
+        for j, (inst, var) in enumerate(system.scenario.record):
+            plan.setdefault(inst, ([], []))
+            plan[inst][0].append(j)
+            plan[inst][1].append(system.instances[inst].vr([var])[0])
+        self.plan = list(plan.items())
+        self.communicated(system, t)
+        self.accepted(system, t)
+
+    def communicated(self, system, t):
+        row = np.empty(len(self.names))
+        for inst, (cols, vrs) in self.plan:
+            row[cols] = system.read(inst, vrs)
+        self.pending = row
+
+    def accepted(self, system, t):
+        self.times.append(t)
+        self.rows.append(self.pending)
+
+
+def bond_residuals(bonds, start, end, held, h):
+    """Energy residual of each power bond over a step: what the effort side gave (its own torque, the
+    flow it was held at) minus what the flow side received (the torque it was held at, its own rate)."""
+    out = np.zeros(len(bonds))
+    for b, (e, f) in enumerate(bonds):
+        given = 0.5 * (start[e] + end[e]) * held[f] * h
+        received = held[e] * 0.5 * (start[f] + end[f]) * h
+        out[b] = given - received
+    return out
+
+
+class EnergyMonitor(Observer):
+    """The energy residual at the power bonds (cylinder torque x joint rate): per step and in total."""
+
+    def __init__(self, scenario):
+        self.bonds = power_bonds(scenario)
+        self.total = 0.0
+
+    def measure(self, start, end, held, h):
+        """Each bond's residual over a step from start to end values, the inputs held at held."""
+        return bond_residuals(self.bonds, start, end, held, h)
+
+    def error(self, residual, start, end, held, h, rtol):
+        """ECCO-style scaled error: the bond residuals against the energy the bonds carried in the step."""
+        if not self.bonds:
+            return 0.0
+        carried = sum(abs(held[e] * 0.5 * (start[f] + end[f]) * h) for e, f in self.bonds)
+        return float(np.sum(np.abs(residual)) / (rtol * carried + 1e-12))
+
+    def add(self, residual):
+        self.total += float(np.sum(residual))
+
+
+class Progress(Observer):
+    """Calls progress(done, total) in simulated seconds after every accepted step."""
+
+    def __init__(self, progress, t0, t_end):
+        self.progress, self.t0, self.t_end = progress, t0, t_end
+
+    def accepted(self, system, t):
+        self.progress(t - self.t0, self.t_end - self.t0)

@@ -1,0 +1,174 @@
+"""The coupled system: a scenario's FMU instances and their connections, what an algorithm acts on.
+
+An algorithm sees the units by name, the connections by index (values are numpy arrays over all
+connections), the history of connection values with its hold rule, and the FMU calls it needs: set a unit's
+inputs, step it, read its outputs, roll the whole system back to the state saved before the step.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..fmi2 import FmuArchive, FmuCallError, FmuInstance
+from .hold import History
+from .topology import propagation_levels
+
+FmuError = FmuCallError  # what an FMU call that is refused raises
+
+
+class CoupledSystem:
+    """The instances of a scenario, loaded from the FMU files given for them (nothing is built here)."""
+
+    def __init__(self, scenario, paths: dict, archives: dict | None = None, logging_on: bool = True):
+        self.scenario = scenario
+        self.units = list(scenario.instances)  # in declaration order
+        self.order = scenario.settings.order or self.units  # the Gauss-Seidel order
+        self.connections = scenario.connections
+        self.n_connections = len(scenario.connections)
+        self.log = []  # (status, message) of every FMU of the run
+        self.manipulators = []  # adjust held inputs before they are set (EnergyCorrection)
+        self.history = None  # from initialize()
+        self.checkpoint = None  # FMU states saved before the current step, when the execution rolls back
+        self.levels = propagation_levels(scenario)
+        self._shared = dict(archives or {})  # unpacked by the caller, left open
+        self._archives, self.instances = {}, {}
+        try:
+            for name in self.units:
+                path = paths[name]
+                archive = self._shared.get(path) or self._archives.get(path)
+                if archive is None:
+                    archive = self._archives[path] = FmuArchive(path)
+                self.instances[name] = FmuInstance(archive, name, logging_on, log=self.log)
+        except BaseException:
+            self.close()
+            raise
+        self._plan()
+
+    def _plan(self):
+        """Value references grouped per instance for every batched call of a step."""
+        conns, fmus = self.connections, self.instances
+        self.src_vr = [fmus[c.src[0]].vr([c.src[1]])[0] for c in conns]
+        self.dst_vr = [fmus[c.dst[0]].vr([c.dst[1]])[0] for c in conns]
+
+        def by_instance(indices, end):
+            groups = {}
+            for i in indices:
+                groups.setdefault(getattr(conns[i], end)[0], []).append(i)
+            return [(name, idx, [self.src_vr[i] if end == "src" else self.dst_vr[i] for i in idx])
+                    for name, idx in groups.items()]
+
+        self.level_plan = [(by_instance(lv, "src"), by_instance(lv, "dst")) for lv in self.levels]
+        self._inputs = {name: by_instance([i for i, c in enumerate(conns) if c.dst[0] == name], "dst")
+                        for name in self.units}
+        self._outputs = {name: by_instance([i for i, c in enumerate(conns) if c.src[0] == name], "src")
+                         for name in self.units}
+        self._into = {name: [i for _, idx, _ in self._inputs[name] for i in idx] for name in self.units}
+
+    # -- what an algorithm uses ------------------------------------------------------------------------
+    def inputs_of(self, name: str) -> list[int]:
+        """The connections into unit `name`."""
+        return self._into[name]
+
+    def source(self, i: int) -> str:
+        """The unit connection i comes from."""
+        return self.connections[i].src[0]
+
+    def extrapolated(self, t: float, h: float) -> np.ndarray:
+        """Every connection held over [t, t + h] by the hold rule on past communication points."""
+        return self.history.combine(self.history.weights(t, h, fresh=False))
+
+    def set_inputs(self, name: str, held: np.ndarray, h: float) -> None:
+        """Set unit `name`'s connected inputs from held[connection], after the manipulators adjusted held."""
+        for manipulator in self.manipulators:
+            manipulator.adjust(name, held, h)
+        for _, idx, vrs in self._inputs[name]:
+            self.instances[name].set_real(vrs, [held[i] for i in idx])
+
+    def do_step(self, name: str, t: float, h: float) -> None:
+        self.instances[name].do_step(t, h)
+
+    def outputs(self, name: str) -> dict[int, float]:
+        """{connection: value} of unit `name`'s connected outputs, as they are now."""
+        out = {}
+        for _, idx, vrs in self._outputs[name]:
+            out.update(zip(idx, self.instances[name].get_real(vrs)))
+        return out
+
+    def step_all(self, held: np.ndarray, t: float, h: float) -> None:
+        """Every unit stepped from t with its inputs held at held (Jacobi order: as declared)."""
+        for name in self.units:
+            self.set_inputs(name, held, h)
+            self.do_step(name, t, h)
+
+    def rollback(self) -> None:
+        """Back to the FMU states saved before the current step (the execution saves them for algorithms
+        and step controls that need them)."""
+        self.restore(self.checkpoint)
+
+    # -- communication points --------------------------------------------------------------------------
+    def propagate(self, values: np.ndarray) -> np.ndarray:
+        """Get every connected output and set its inputs, level by level through direct feedthrough."""
+        for gets, sets in self.level_plan:
+            for name, idx, vrs in gets:
+                out = self.instances[name].get_real(vrs)
+                for i, x in zip(idx, out):
+                    values[i] = x
+            for name, idx, vrs in sets:
+                self.instances[name].set_real(vrs, [values[i] for i in idx])
+        return values
+
+    def transfer(self, values: np.ndarray) -> np.ndarray:
+        """Get every connected output first, then set every input (as libcosim does): no feedthrough."""
+        for gets, _ in self.level_plan:
+            for name, idx, vrs in gets:
+                values[idx] = self.instances[name].get_real(vrs)
+        for _, sets in self.level_plan:
+            for name, idx, vrs in sets:
+                self.instances[name].set_real(vrs, [values[i] for i in idx])
+        return values
+
+    def read(self, name: str, vrs: list) -> list:
+        return self.instances[name].get_real(vrs)
+
+    def initialize(self, t0: float, t_end: float, order: int) -> np.ndarray:
+        """Initialization mode: parameters and fixed inputs set, connected inputs given their initial values,
+        then the communication point t0; the history starts there."""
+        for fmu in self.instances.values():
+            fmu.enter_initialization(t0, t_end)
+        for inst in self.scenario.instances.values():
+            fmu = self.instances[inst.name]
+            for values in (inst.parameters, inst.inputs):
+                reals = [(k, v) for k, v in values.items() if inst.variables[k].type == "Real"]
+                ints = [(k, v) for k, v in values.items() if inst.variables[k].type == "Integer"]
+                if reals:
+                    fmu.set_real(fmu.vr([k for k, _ in reals]), [float(v) for _, v in reals])
+                if ints:
+                    fmu.set_integer(fmu.vr([k for k, _ in ints]), [int(v) for _, v in ints])
+        values = self.propagate(np.zeros(self.n_connections))  # connected inputs in initialization mode
+        for fmu in self.instances.values():
+            fmu.exit_initialization()
+        values = self.propagate(values)
+        self.history = History(values, t0, order)
+        return values
+
+    # -- FMU states ------------------------------------------------------------------------------------
+    def save(self) -> dict:
+        return {name: fmu.get_state() for name, fmu in self.instances.items()}
+
+    def restore(self, saved: dict) -> None:
+        for name, state in saved.items():
+            self.instances[name].set_state(state)
+
+    def release(self, saved: dict) -> None:
+        for name, state in saved.items():
+            self.instances[name].free_state(state)
+
+    @property
+    def fmu_time(self) -> float:
+        """Wall time spent inside FMU calls so far."""
+        return sum(fmu.fmu_time for fmu in self.instances.values())
+
+    def close(self) -> None:
+        for fmu in self.instances.values():
+            fmu.free()
+        for archive in self._archives.values():
+            archive.close()

@@ -1,0 +1,47 @@
+"""What the connections of a scenario form, apart from FMI: the order in which outputs pass through direct
+feedthrough, and the power bonds between cylinders and joints."""
+from ..errors import InputError
+
+
+def propagation_levels(scenario):
+    """Connections grouped by depth in the direct-feedthrough graph; an algebraic loop is an InputError."""
+    into = {c.dst: i for i, c in enumerate(scenario.connections)}
+    depth, visiting = {}, set()
+
+    def level(node, path):
+        # node is an output (inst, var): its depth is 1 + the deepest connected input it depends on
+        if node in depth:
+            return depth[node]
+        if node in visiting:
+            loop = " -> ".join(f"{a}.{b}" for a, b in path + [node])
+            raise InputError(f"{scenario.path}: connections: algebraic loop through direct feedthrough: {loop}")
+        visiting.add(node)
+        inst, var = node
+        d = 0
+        for dep in scenario.instances[inst].variables[var].depends:
+            c = into.get((inst, dep))
+            if c is not None:
+                d = max(d, 1 + level(scenario.connections[c].src, path + [node, (inst, dep)]))
+        visiting.discard(node)
+        depth[node] = d
+        return d
+
+    levels = {}
+    for i, c in enumerate(scenario.connections):
+        levels.setdefault(level(c.src, []), []).append(i)
+    return [levels[k] for k in sorted(levels)]
+
+
+def power_bonds(scenario):
+    """(effort connection, flow connection) for each cylinder on a joint: Gk.Q -> arm.Q[j], arm.qd[j] -> Gk.qd."""
+    into = {c.dst: i for i, c in enumerate(scenario.connections)}
+    bonds = []
+    for i, c in enumerate(scenario.connections):
+        inst = scenario.instances[c.src[0]]
+        if inst.model == "HydraulicCylinder" and c.src[1] == "Q":
+            flow = into.get((c.src[0], "qd"))
+            if flow is not None:
+                f = scenario.connections[flow]
+                if f.src[0] == c.dst[0] and f.src[1] == "qd" + c.dst[1][1:]:
+                    bonds.append((i, flow))
+    return bonds
