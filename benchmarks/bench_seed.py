@@ -1,6 +1,6 @@
 """Benchmark: the seed scenario co-simulated at its default settings against the monolithic reference.
 
-    python benchmarks/bench_seed.py [--repeat 3]
+    python benchmarks/bench_seed.py [--repeat 3] [--stop 4] [--fmu-dir build/fmus]
 
 Prints one Markdown table: wall time (best of the repeats), the share spent inside FMU calls, and the
 accuracy of the co-simulation against the reference at rtol 1e-10.
@@ -22,8 +22,9 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--fmu-dir", default="build/fmus")
+    parser.add_argument("--stop", type=float, default=None, help="simulated time, s (default: the scenario's, 4)")
     args = parser.parse_args()
-    sc = load_scenario(SEED)
+    sc = load_scenario(SEED, stop_time=args.stop)
     rows = []
     best = None
     for _ in range(args.repeat):

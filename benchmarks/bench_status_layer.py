@@ -1,7 +1,7 @@
 """What the FMI status layer (fmu_src/fmi2_functions.c) costs per FMU call: the HydraulicCylinder FMU as
 built, against the same FMU with pythonfmu's binary put back in place of the layer, side by side in one run.
 
-    python benchmarks/bench_status_layer.py [--calls 20000] [--instances 200]
+    python benchmarks/bench_status_layer.py [--calls 20000] [--instances 200] [--quick]
 """
 import argparse
 import shutil
@@ -64,7 +64,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calls", type=int, default=20000)
     parser.add_argument("--instances", type=int, default=200)
+    parser.add_argument("--quick", action="store_true", help="2000 calls, 20 instances (a smoke test)")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.calls, args.instances = 2000, 20
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         fmu = build_fmu("HydraulicCylinder", None, root / "fmus")

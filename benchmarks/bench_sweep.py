@@ -1,7 +1,7 @@
 """Sweep throughput: the same cases serially in one process against an embedded Dask LocalCluster of
 2 worker processes, side by side in one run, plus the scheduler's overhead per task.
 
-    python benchmarks/bench_sweep.py [--cases 8] [--stop 1.0]
+    python benchmarks/bench_sweep.py [--cases 8] [--stop 1.0] [--quick]
 
 Prints a Markdown table: cases per minute, the ratio, per-case cost and the cost model for N machines.
 """
@@ -12,11 +12,11 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from hydrocosim.scenario import load_scenario
 from hydrocosim.study import load_study
 from hydrocosim.sweep import connect, fmu_bundle, run_case, sweep
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def noop(x):
@@ -27,7 +27,10 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=8)
     parser.add_argument("--stop", type=float, default=1.0, help="simulated time per case, s")
+    parser.add_argument("--quick", action="store_true", help="2 cases of 0.1 s (a smoke test)")
     args = parser.parse_args()
+    if args.quick:
+        args.cases, args.stop = 2, 0.1
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         fmus = tmp / "fmus"  # fmu_bundle builds what the scenario needs

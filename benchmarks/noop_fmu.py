@@ -1,11 +1,11 @@
-"""A no-op FMI 2.0 co-simulation unit for measuring the floor of bare FMU calls (benchmarks/bench_masters.py).
+"""A no-op FMI 2.0 co-simulation unit for measuring the floor of bare FMU calls (benchmarks/bench_floor.py).
 
 NoOp has N_IO real inputs u[1..N_IO] and N_IO real outputs y[1..N_IO] (enough to stand for any unit of
 the seed or the 10-link chain: Mechanism10 has 40 inputs and 54 outputs), and a do_step that does nothing.
 Its variables are read and written through getter/setter closures on a dict, the way the hydrocosim FMUs
 declare theirs, so a call costs what the pythonfmu call path costs and nothing more.
 
-Build with pythonfmu:  FmuBuilder.build_FMU("benchmarks/noop_fmu.py", dest=some_dir)
+Build with pythonfmu:  FmuBuilder.build_FMU("benchmarks/noop_fmu.py", dest=some_dir)  (hosts.build_noop)
 """
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 

@@ -1,6 +1,6 @@
 """Verification: the dynamics of the physics core and of the Mechanism FMU against MuJoCo.
 
-    python benchmarks/verify_dynamics.py [--fmu-dir build/fmus] [--states 20] [--seed 1]
+    python benchmarks/verify_dynamics.py [--fmu-dir build/fmus] [--states 20] [--seed 1] [--quick]
 
 For 1-, 3- and 10-link chains, planar and spatial, without and with gravity, prints one Markdown
 table with the worst relative error over random states (q, qd, tau) of the core's M(q), bias forces
@@ -69,13 +69,17 @@ def main():
     parser.add_argument("--fmu-dir", default="build/fmus")
     parser.add_argument("--states", type=int, default=20, help="random states per case")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--quick", action="store_true", help="2 states per case, 1 and 3 links (a smoke test)")
     args = parser.parse_args()
+    links = (1, 3) if args.quick else LINKS
+    if args.quick:
+        args.states = 2
     import mujoco
     t0 = time.perf_counter()
     rows = ["| links | chain | gravity g | states | max cond(M) | MJCF data | core M | core h | core q'' "
             "| FMU q'' |", "|---|---|---|---|---|---|---|---|---|---|"]
     overall = 0.0
-    for n in LINKS:
+    for n in links:
         path = build_fmu("Mechanism", n, args.fmu_dir)
         for kind in (PLANAR, SPATIAL):
             for label, gravity in GRAVITIES.items():

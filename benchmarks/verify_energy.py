@@ -2,7 +2,7 @@
 paper's model. Prints the drift of the total over 10 s after tau, over the largest kinetic energy
 after tau, for the monolithic reference and for the co-simulation at each step and algorithm.
 
-    python benchmarks/verify_energy.py [--fmu-dir build/fmus] [--steps 4e-3 2e-3 1e-3 5e-4]
+    python benchmarks/verify_energy.py [--fmu-dir build/fmus] [--steps 4e-3 2e-3 1e-3 5e-4] [--stop 12] [--quick]
 """
 import argparse
 import math
@@ -23,10 +23,16 @@ def main():
     parser.add_argument("--fmu-dir", default="build/fmus")
     parser.add_argument("--steps", type=float, nargs="+", default=[4e-3, 2e-3, 1e-3, 5e-4])
     parser.add_argument("--rtols", type=float, nargs="+", default=[1e-6, 1e-8, 1e-10])
+    parser.add_argument("--stop", type=float, default=12.0, help="simulated time, s (after tau = 2 s)")
+    parser.add_argument("--quick", action="store_true", help="3 s, h = 2 ms, rtol 1e-6 only (a smoke test)")
     args = parser.parse_args()
-    base = load_scenario(SEED, stop_time=12.0)
+    if args.quick:
+        args.stop, args.steps, args.rtols = 3.0, [2e-3], [1e-6]
+    stop = args.stop
+    base = load_scenario(SEED, stop_time=stop)
     tau = base.instances["program"].parameter("tau")
-    print(f"Seed scenario, 0-12 s; drift of the total energy over t in [{tau:g}, 12] s / max kinetic energy there\n")
+    print(f"Seed scenario, 0-{stop:g} s; drift of the total energy over t in [{tau:g}, {stop:g}] s / max kinetic "
+          f"energy there\n")
     print("| run | energy drift / max E_kin | wall time, s |")
     print("|---|---:|---:|")
     for rtol in args.rtols:
@@ -37,7 +43,7 @@ def main():
     for algorithm, extrapolations in (("gauss-seidel", (0, 1, 2)), ("jacobi", (0, 1)), ("iterative", (1,))):
         for extrapolation in extrapolations:
             for h in args.steps:
-                sc = load_scenario(SEED, stop_time=12.0, step=h, algorithm=algorithm, extrapolation=extrapolation)
+                sc = load_scenario(SEED, stop_time=stop, step=h, algorithm=algorithm, extrapolation=extrapolation)
                 t0 = time.perf_counter()
                 try:
                     res = co_simulate(sc, fmu_dir=args.fmu_dir)

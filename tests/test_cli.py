@@ -36,7 +36,9 @@ def test_reference_command_writes_the_same_columns(tmp_path, fmu_dir):
     assert main(["run", str(SEED), "--stop", "0.2", "--out", str(out), "--no-progress", "--no-plots",
                  "--fmu-dir", str(fmu_dir)]) == 0
     ref, run = read_csv(out / "reference.csv"), read_csv(out / "results.csv")
-    assert ref.names == run.names and np.array_equal(ref.time, run.time)
+    # every column but the co-simulation's interface Jacobian (dQ_dq, dQ_dqd, dQ_dt), in the same order; no NaN
+    assert ref.names == [n for n in run.names if ".dQ_" not in n] and np.array_equal(ref.time, run.time)
+    assert len(ref.names) == len(run.names) - 9 and np.all(np.isfinite(ref.values))
     assert np.max(np.abs(ref["arm.q[1]"] - run["arm.q[1]"])) < 1e-5
 
 

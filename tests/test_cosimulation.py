@@ -40,7 +40,8 @@ def test_reference_is_converged(seed, reference):
 
 def test_seed_cosimulation_matches_reference(seed, cosim, reference):
     """Default settings (Gauss-Seidel, 1 ms, extrapolation 2): the accuracy stated in the README."""
-    assert cosim.names == reference.names and np.array_equal(cosim.time, reference.time)
+    # the same columns but the co-simulation's interface Jacobian (dQ_*), on the same grid
+    assert reference.names == [n for n in cosim.names if ".dQ_" not in n] and np.array_equal(cosim.time, reference.time)
     assert cosim.time[-1] == pytest.approx(4.0)
     dq = max_error(cosim, reference, JOINTS)
     dp = max_error(cosim, reference, ("G1.p1", "G1.p2"))

@@ -36,3 +36,38 @@ def test_every_command_of_the_exports_page_runs(tmp_path, seed_reference):
     for name in ("cylinder.csv", "cylinder_c.csv", "cylinder_preload.csv"):
         assert (tmp_path / name).stat().st_size > 0, name
     assert (tmp_path / "cylinder_c.csv").read_text() == (tmp_path / "cylinder_preload.csv").read_text()
+
+
+def layout():
+    readme = (ROOT / "README.md").read_text()
+    return readme[readme.index("## Layout"):]
+
+
+def test_readme_is_short_links_every_docs_page_and_each_page_says_what_it_is_for():
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 150
+    for page in sorted((ROOT / "docs").glob("*.md")):
+        assert f"docs/{page.name}" in readme, f"README does not link docs/{page.name}"
+        if page.name not in ("bench_masters.md", "convergence_table.md"):  # generated tables, linked from pages
+            assert "What this page is for" in page.read_text().split("\n\n")[1], page.name
+
+
+def test_readme_layout_names_every_source_file():
+    text = layout()
+    names = [p.name for p in (ROOT / "fmu_src").iterdir() if p.suffix in (".py", ".c", ".h")]
+    names += [p.name for p in (ROOT / "src" / "hydrocosim").glob("*.py") if p.name != "__init__.py"]
+    names += [p.stem for p in (ROOT / "src" / "hydrocosim" / "master").glob("*.py") if p.name != "__init__.py"]
+    names += [p.stem for p in (ROOT / "src" / "hydrocosim" / "physics").glob("*.py") if p.name != "__init__.py"]
+    missing = [n for n in names if n not in text]
+    assert not missing, missing
+    for folder in ("fmu_src/", "src/hydrocosim/", "physics/", "models/", "master/", "scenarios/", "benchmarks/",
+                   "docs/", "tests/"):
+        assert folder in text
+
+
+def test_nothing_a_user_needs_points_outside_the_project():
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split()
+    for name in tracked:
+        path = ROOT / name
+        if path.suffix in (".md", ".py", ".toml", ".c", ".h") and path.is_file():
+            assert "../" + "shared" not in path.read_text(errors="replace"), name

@@ -211,3 +211,27 @@ def test_every_shipped_scenario_exports_with_no_flag_and_runs_in_each_host(tmp_p
     for name in names:
         scale = max(np.max(np.abs(master[name])), 1e-12)
         assert np.max(np.abs(rows[name] - master[name])) <= 1e-8 * scale, name
+
+
+def test_a_host_after_the_master_survives_messages_of_its_fmus(tmp_path, fmu_dir):
+    """fmpy's logger proxy keeps one logger for the process, the one registered last. After a run of this
+    master (whose instances are freed and collected) fmpy's container runs FMUs that log a refused step: the
+    messages must not reach a freed callback (this crashed the process with SIGSEGV)."""
+    import subprocess
+    script = f"""
+import gc, fmpy
+from hydrocosim.scenario import load_scenario
+from hydrocosim.master import co_simulate
+from hydrocosim.export import export
+co_simulate(load_scenario({str(SEED)!r}, stop_time=0.01), fmu_dir={str(fmu_dir)!r})
+gc.collect()
+plain = load_scenario({str(SEED)!r}, stop_time=0.4)  # held-input Jacobi at 1 ms: refused at about 0.21 s
+export(plain, "container", {str(tmp_path / "plain.fmu")!r}, fmu_dir={str(fmu_dir)!r}, interface_models=False)
+try:
+    fmpy.simulate_fmu({str(tmp_path / "plain.fmu")!r}, stop_time=0.4, output_interval=1e-3)
+except Exception as error:
+    print("refused:", error)
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert "refused: fmi2DoStep failed with status 3" in done.stdout

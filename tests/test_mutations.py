@@ -80,5 +80,8 @@ def test_mutated_scenario_is_refused(tmp_path, capsys, scenario, kind):
     assert not out.exists()
 
 
-def test_the_suite_is_large_enough():
-    assert len(SCENARIOS) * len(KINDS) >= 50
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=[p.stem for p in SCENARIOS])
+def test_every_shipped_scenario_loads_unmutated(scenario):
+    """The refusals above are the mutations': each scenario as shipped loads, with every input fed."""
+    sc = load_scenario(scenario)
+    assert sc.instances and sc.connections and sc.record

@@ -1,6 +1,7 @@
 """FMI 2.0 co-simulation instances through fmpy's FMU2Slave, with a logger that keeps each
 instance's messages, a clock on the time spent inside FMU calls, and failures that name the call."""
 import ctypes
+import itertools
 import shutil
 import sys
 import tempfile
@@ -18,6 +19,23 @@ from fmpy.fmi2 import (
 )
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+# fmpy's logger proxy keeps one logger for the whole process, the one registered last, and FMUs may log after
+# the instance that registered it is gone: so there is one logger for the process, which never dies, and each
+# message goes to the log of the instance whose componentEnvironment it carries
+_LOGS = {}
+_KEYS = itertools.count(1)
+
+
+def _dispatch(environment, instance_name, status, category, message):
+    log = _LOGS.get(environment)
+    if log is None:  # an instance already freed, or not one of this module's
+        return
+    text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+    text = text.replace("%%", "%")  # a printf format without arguments (FMI 2.0)
+    log.append((STATUS[status] if 0 <= status < len(STATUS) else str(status), text))
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
 
 
 class FmuArchive:
@@ -52,15 +70,15 @@ class FmuInstance:
         md = archive.model_description
         self.name = name
         self.archive = archive
-        # pythonfmu routes every instance's messages to the logger registered last, so messages are
-        # attributed by the instance name they carry, in one log shared by the slaves of a run
-        self.messages = [] if log is None else log
+        self.messages = [] if log is None else log  # (status, text), possibly shared by the instances of a run
         self.fmu_time = 0.0
         self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=archive.unzip_dir,
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self._key = next(_KEYS)
+        _LOGS[self._key] = self.messages
         self._callbacks = fmi2CallbackFunctions()
-        self._logger = fmi2CallbackLoggerTYPE(self._log)
-        self._callbacks.logger = self._logger
+        self._callbacks.logger = _LOGGER
+        self._callbacks.componentEnvironment = self._key
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:
@@ -74,17 +92,13 @@ class FmuInstance:
         except Exception:  # fmi2Instantiate returned NULL: the FMU said why, if it could
             error = FmuCallError(name, "fmi2Instantiate", 4, [m for s, m in self.messages[logged:] if s != "OK"])
             error.args = (error.args[0].replace("failed with status 4 (fatal)", "returned NULL"),)
+            _LOGS.pop(self._key, None)
             raise error from None
         finally:
             # pythonfmu puts the FMU's resources first on sys.path for good; that would shadow
             # the process's own packages (pythonfmu itself) from then on
             sys.path[:] = saved_path
         self._alive = True
-
-    def _log(self, component, instance_name, status, category, message):
-        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
-        text = text.replace("%%", "%")  # a printf format without arguments (FMI 2.0)
-        self.messages.append((STATUS[status] if 0 <= status < len(STATUS) else str(status), text))
 
     def vr(self, names):
         return [self.archive.vrs[n] for n in names]
@@ -147,3 +161,4 @@ class FmuInstance:
             except Exception:  # an FMU in an error state may refuse to terminate; free it anyway
                 pass
             self._fmu.freeInstance()
+            _LOGS.pop(self._key, None)

@@ -1,9 +1,11 @@
 """The monolithic reference: the same physics core assembled into one ODE system and solved by
-scipy's stiff Radau IIA method, from the same scenario file, writing the same column names.
+scipy's stiff Radau IIA method, from the same scenario file, writing the same column names for every
+recorded variable it computes.
 
-It is the yardstick of every coupling test: no communication step, no held inputs.
+It is the yardstick of every coupling test: no communication step, no held inputs. What only a
+co-simulation has, the cylinders' interface Jacobian across a step (dQ_dq, dQ_dqd, dQ_dt), is left out of
+its results.
 """
-import math
 import time
 
 import numpy as np
@@ -151,18 +153,29 @@ class MonolithicModel:
             f1, f2 = hyd.valve_flows(u, p1, p2, par.p_supply, par.p_tank, par.mu, par.rho)
             out.update({f"{name}.Q": qk, f"{name}.N": nk, f"{name}.p1": p1, f"{name}.p2": p2,
                         f"{name}.s": s, f"{name}.sd": sp * qdk, f"{name}.s_prime": sp,
-                        f"{name}.Qv1": f1, f"{name}.Qv2": f2, f"{name}.vol1": v1, f"{name}.vol2": v2})
+                        f"{name}.Qv1": f1, f"{name}.Qv2": f2, f"{name}.vol1": v1, f"{name}.vol2": v2,
+                        f"{name}.u_spool": u})  # the paper's model: an instantaneous valve, no stop, friction, ...
+            out.update({f"{name}.{v}": 0.0 for v in ("N_stop", "N_fric", "Q_leak", "Q_relief1", "Q_relief2")})
         if n:
-            qdd = dyn.forward_dynamics(self.chain, q, qd, tau, self.gravity)
-            m = self.mech.name
-            for k in range(n):
-                out[f"{m}.q[{k + 1}]"], out[f"{m}.qd[{k + 1}]"], out[f"{m}.qdd[{k + 1}]"] = q[k], qd[k], qdd[k]
-            for j, v in enumerate(dyn.tip_position(self.chain, q)):
-                out[f"{m}.p_tip[{j + 1}]"] = v
-            out[f"{m}.E_kin"] = dyn.kinetic_energy(self.chain, q, qd)
+            out.update(self._mechanism_outputs(q, qd, tau))
         for name, funcs in self.programs.items():
             for k, f in enumerate(funcs):
                 out[f"{name}.u[{k + 1}]"] = f(t)
+        return out
+
+    def _mechanism_outputs(self, q, qd, tau):
+        """The Mechanism's outputs at (q, qd) under the torques tau, as its FMU computes them."""
+        n, m = self.n, self.mech.name
+        qdd, compliance = dyn.forward_dynamics_and_compliance(self.chain, q, qd, tau, self.gravity)
+        out = {}
+        for k in range(n):
+            out[f"{m}.q[{k + 1}]"], out[f"{m}.qd[{k + 1}]"], out[f"{m}.qdd[{k + 1}]"] = q[k], qd[k], qdd[k]
+            out[f"{m}.Minv[{k + 1}]"] = compliance[k]
+            out[f"{m}.qdd_free[{k + 1}]"] = qdd[k] - compliance[k] * tau[k]
+        position, rotation = dyn.tip_pose(self.chain, q)
+        for j, (v, angle) in enumerate(zip(position, kin.matrix_rpy(rotation))):
+            out[f"{m}.p_tip[{j + 1}]"], out[f"{m}.rpy_tip[{j + 1}]"] = v, angle
+        out[f"{m}.E_kin"] = dyn.kinetic_energy(self.chain, q, qd)
         return out
 
     def tolerances(self, rtol):
@@ -198,9 +211,10 @@ def solve_reference(scenario, rtol=None, method=None, times=None):
         states[mask] = sol.sol(times[mask]).T
         x = sol.y[:, -1]
     wall = time.perf_counter() - wall0
-    names = [f"{i}.{v}" for i, v in scenario.record]
+    computed = model.outputs(times[0], states[0])
+    names = [f"{i}.{v}" for i, v in scenario.record if f"{i}.{v}" in computed]
     values = np.empty((len(times), len(names)))
     for r, (t, xs) in enumerate(zip(times, states)):
         out = model.outputs(t, xs)
-        values[r] = [out.get(name, math.nan) for name in names]
+        values[r] = [out[name] for name in names]
     return Results(times, names, values, {"wall_time": wall, "nfev": nfev, "rtol": rtol, "method": method})

@@ -1,4 +1,6 @@
 """Results of a run: a time vector and one column per recorded variable, written atomically as CSV."""
+from __future__ import annotations
+
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -10,18 +12,18 @@ import numpy as np
 @dataclass
 class Results:
     time: np.ndarray
-    names: list  # "<instance>.<variable>"
+    names: list[str]  # "<instance>.<variable>"
     values: np.ndarray  # shape (len(time), len(names))
     stats: dict = field(default_factory=dict)
     complete: bool = True
 
-    def column(self, name):
+    def column(self, name: str) -> np.ndarray:
         return self.values[:, self.names.index(name)]
 
-    def __getitem__(self, name):
+    def __getitem__(self, name: str) -> np.ndarray:
         return self.time if name == "time" else self.column(name)
 
-    def write_csv(self, path):
+    def write_csv(self, path: str | Path) -> Path:
         """Write time first, then the columns; a run that did not finish goes to *.partial.csv."""
         path = Path(path)
         if not self.complete:
@@ -43,7 +45,7 @@ class Results:
         return path
 
 
-def read_csv(path):
+def read_csv(path: str | Path) -> Results:
     """Results from a CSV written by write_csv."""
     path = Path(path)
     with open(path, encoding="utf-8") as f:

@@ -5,8 +5,21 @@ algorithm (Luh-Walker-Paul, paper ref. 4), M by the composite-rigid-body algorit
 method 3, paper ref. 5). Every vector of link k is in frame k; joint k turns about Z_k.
 """
 from .kinematics import IDENTITY, joint_rotation
-from .linalg import (add, cholesky_factor, cholesky_solve, cholesky_substitute, cross, dot, madd, matvec,
-                     point_mass_inertia, rotate_inertia, scale, sub, tmatvec)
+from .linalg import (
+    add,
+    cholesky_factor,
+    cholesky_solve,
+    cholesky_substitute,
+    cross,
+    dot,
+    madd,
+    matvec,
+    point_mass_inertia,
+    rotate_inertia,
+    scale,
+    sub,
+    tmatvec,
+)
 
 Z = (0.0, 0.0, 1.0)
 ZERO = (0.0, 0.0, 0.0)
