@@ -12,12 +12,15 @@ from conftest import SEED
 from hydrocosim.results import read_csv
 
 
+STOP = 40.0  # s simulated: minutes of stepping, however fast the FMUs get
+
+
 def start_run(tmp_path, fmu_dir):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "hydrocosim.cli", "run", str(SEED), "--out", str(out),
-                             "--no-progress", "--fmu-dir", str(fmu_dir)],
+                             "--stop", str(STOP), "--no-progress", "--fmu-dir", str(fmu_dir)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)  # past start-up, inside the 4 s simulation (about 6 s of stepping)
+    time.sleep(4.0)  # past start-up, inside the simulation
     assert proc.poll() is None, proc.communicate()
     return proc, out
 
@@ -37,4 +40,4 @@ def test_an_interrupted_run_leaves_no_complete_looking_results(tmp_path, fmu_dir
     if sig == signal.SIGINT:  # taken between steps: what was computed is kept, marked incomplete
         assert "interrupted at t = " in err and "Traceback" not in err
         partial = read_csv(out / "results.partial.csv")
-        assert not partial.complete and 1.0 < partial.time[-1] < 4.0
+        assert not partial.complete and 1.0 < partial.time[-1] < STOP
