@@ -2,15 +2,41 @@
 
 The number of links is fixed when the FMU is built: the build makes a subclass MechanismN
 with n_links = N (see hydrocosim.build).
+
+What a state costs is computed once per exact state: the Cholesky factor of M(q) and the bias forces
+h(q, qd) are kept for the last states evaluated (MEMO_SIZE), so the step's last stage, which lands on
+its end state, serves the outputs there and the next step's first stage (the torques may change between
+steps: only the state's terms are reused, q'' is solved anew). The outputs are computed in groups, each
+only when one of its variables is read: the state (q, qd), the dynamics (qdd, qdd_free, Minv), the tool
+pose (p_tip, rpy_tip) and the kinetic energy (E_kin); a read of q and qd evaluates no dynamics.
 """
 import math
+import struct
 
 from hydrocosim_fmu_common import Slave
 from hydrocosim_fmu_core.models import MODELS
 from hydrocosim_fmu_core.models.mechanism import chain
 from hydrocosim_fmu_core.physics import dynamics as dyn
-from hydrocosim_fmu_core.physics.integrators import integrate_dopri
+from hydrocosim_fmu_core.physics.integrators import integrate_rk43
 from hydrocosim_fmu_core.physics.kinematics import matrix_rpy
+
+MEMO_SIZE = 8  # states whose (factor of M, h) are kept: one step's stages and the step before's end state
+GROUPS = ("state", "dynamics", "pose", "energy")
+
+
+def output_groups(n):
+    """Output name -> the group computed with it."""
+    names = {"state": ("q", "qd"), "dynamics": ("qdd", "qdd_free", "Minv")}
+    groups = {f"{name}[{k}]": group for group, prefixes in names.items() for name in prefixes
+              for k in range(1, n + 1)}
+    groups.update({f"{name}[{j}]": "pose" for name in ("p_tip", "rpy_tip") for j in (1, 2, 3)})
+    groups["E_kin"] = "energy"
+    return groups
+
+
+def chain_data(links):
+    """What a Chain is made of, to compare two."""
+    return links.offsets, links.masses, links.coms, links.inertias, links.axes, links.tip
 
 
 class Mechanism(Slave):
@@ -18,55 +44,125 @@ class Mechanism(Slave):
     description = ("Serial chain of rigid links on revolute joints driven by generalized forces: "
                    "M(q) q'' + h(q, q') = Q (eq. 7) by recursive Newton-Euler and composite rigid bodies")
     spec = MODELS["Mechanism"]
-    state_attributes = ("time", "initialized", "y", "substep")
+    # at: the [state, torques] the outputs are computed at; fresh: the output groups computed there
+    state_attributes = ("time", "initialized", "y", "substep", "at", "fresh")
     n_links = 3
     y = substep = None  # the state (q then qd) and the integrator's next substep, until initial_state
+    links = gravity = at = None
+
+    def __init__(self, **kwargs):
+        self.memo = {}  # exact state (bytes) -> (Cholesky factor of M, h)
+        self.fresh = []
+        n = self.n_links
+        self.names = {prefix: [f"{prefix}[{k}]" for k in range(1, n + 1)]
+                      for prefix in ("q", "qd", "qdd", "qdd_free", "Minv", "Q", "K", "D", "dQdt")}
+        self.names.update({prefix: [f"{prefix}[{j}]" for j in (1, 2, 3)] for prefix in ("p_tip", "rpy_tip")})
+        self.groups = output_groups(n)
+        super().__init__(**kwargs)
 
     def derive(self):
-        """What follows from the parameters: the chain and gravity."""
-        self.chain, self.gravity = chain(self.v, self.n_links)
+        """What follows from the parameters: the chain and gravity (the memo kept while they are the same)."""
+        links, gravity = chain(self.v, self.n_links)
+        if not (self.links is not None and gravity == self.gravity and chain_data(links) == chain_data(self.links)):
+            self.memo = {}
+        self.links, self.gravity = links, gravity
+        self.key = struct.Struct(f"{2 * self.n_links}d").pack
 
     def initial_state(self):
         n, v = self.n_links, self.v
         self.derive()
-        self.substep = None  # the integrator's next substep
+        self.substep = None
         self.y = [float(v[f"q0[{k}]"]) for k in range(1, n + 1)] + [float(v[f"qd0[{k}]"]) for k in range(1, n + 1)]
         self.dirty = True
 
     def torques(self):
-        return [self.v[f"Q[{k}]"] for k in range(1, self.n_links + 1)]
+        v = self.v
+        return [v[name] for name in self.names["Q"]]
 
     def impedance(self):
         """Per joint (K, D, dQdt): the actuators' stiffness, damping and force rate across the step."""
-        return [(self.v[f"K[{k}]"], self.v[f"D[{k}]"], self.v[f"dQdt[{k}]"]) for k in range(1, self.n_links + 1)]
+        v, names = self.v, self.names
+        return [(v[k], v[d], v[r]) for k, d, r in zip(names["K"], names["D"], names["dQdt"])]
+
+    def state_terms(self, y):
+        """(Cholesky factor of M(q), h(q, qd)) at the state y = (q, qd), evaluated once per exact state (eq. 7)."""
+        key = self.key(*y)
+        memo = self.memo
+        terms = memo.get(key)
+        if terms is None:
+            n = self.n_links
+            terms = dyn.factor_and_bias(self.links, y[:n], y[n:], self.gravity)
+            if MEMO_SIZE:
+                if len(memo) >= MEMO_SIZE:
+                    del memo[next(iter(memo))]
+                memo[key] = terms
+        return terms
+
+    def _output_getter(self, name):
+        group = self.groups.get(name)
+        if group is None:
+            return super()._output_getter(name)
+
+        def get_value():
+            # with a non-finite input the outputs keep their last values (never NaN); doStep refuses
+            if self.dirty and self.nonfinite_inputs() is None:
+                if not self.initialized:  # initialization mode: the state follows the parameters
+                    self.initial_state()
+                self.at, self.fresh = [list(self.y), self.torques()], []
+                self.dirty = False
+            if group not in self.fresh and self.at is not None and self.links is not None:
+                self.compute_group(group)
+                self.fresh.append(group)
+            return self.v[name]
+        return get_value
+
+    def compute_group(self, group):
+        """The outputs of one group at the state and torques self.at."""
+        n, v, names = self.n_links, self.v, self.names
+        y, tau = self.at
+        q, qd = y[:n], y[n:]
+        if group == "state":
+            v.update(zip(names["q"], q))
+            v.update(zip(names["qd"], qd))
+        elif group == "dynamics":
+            low, h = self.state_terms(y)
+            qdd, compliance = dyn.factored_accelerations(low, h, tau), dyn.compliance_of(low)
+            v.update(zip(names["qdd"], qdd))
+            v.update(zip(names["Minv"], compliance))
+            v.update(zip(names["qdd_free"], [a - c * t for a, c, t in zip(qdd, compliance, tau)]))
+        elif group == "pose":
+            position, rotation = dyn.tip_pose(self.links, q)
+            v.update(zip(names["p_tip"], position))
+            v.update(zip(names["rpy_tip"], matrix_rpy(rotation)))
+        else:
+            v["E_kin"] = dyn.factored_kinetic_energy(self.state_terms(y)[0], qd)
 
     def compute_outputs(self):
-        n, v = self.n_links, self.v
-        q, qd = self.y[:n], self.y[n:]
-        qdd, compliance = dyn.forward_dynamics_and_compliance(self.chain, q, qd, self.torques(), self.gravity)
-        for k in range(n):
-            v[f"q[{k + 1}]"], v[f"qd[{k + 1}]"], v[f"qdd[{k + 1}]"] = q[k], qd[k], qdd[k]
-        for k, c in enumerate(compliance):
-            v[f"Minv[{k + 1}]"], v[f"qdd_free[{k + 1}]"] = c, qdd[k] - c * v[f"Q[{k + 1}]"]
-        position, rotation = dyn.tip_pose(self.chain, q)
-        for j, (x, angle) in enumerate(zip(position, matrix_rpy(rotation))):
-            v[f"p_tip[{j + 1}]"], v[f"rpy_tip[{j + 1}]"] = x, angle
-        v["E_kin"] = dyn.kinetic_energy(self.chain, q, qd)
+        """Every output at the current state and torques."""
+        self.at, self.fresh = [list(self.y), self.torques()], list(GROUPS)
+        for group in GROUPS:
+            self.compute_group(group)
 
     def advance(self, current_time, step_size):
         n = self.n_links
-        tau, links, gravity = self.torques(), self.chain, self.gravity
+        tau, terms, solve = self.torques(), self.state_terms, dyn.factored_accelerations
         imp, y0 = self.impedance(), list(self.y)
 
-        def rate(t, y):  # Q + dQdt (t - t0) + K (q - q0) + D (qd - qd0): each actuator across the step
-            dt = t - current_time
-            torque = [tau[k] + imp[k][2] * dt + imp[k][0] * (y[k] - y0[k]) + imp[k][1] * (y[n + k] - y0[n + k])
-                      for k in range(n)]
-            return y[n:] + dyn.forward_dynamics(links, y[:n], y[n:], torque, gravity)
+        if any(x != 0.0 for joint in imp for x in joint):
+            def rate(t, y):  # Q + dQdt (t - t0) + K (q - q0) + D (qd - qd0): each actuator across the step
+                dt = t - current_time
+                torque = [tau[k] + imp[k][2] * dt + imp[k][0] * (y[k] - y0[k]) + imp[k][1] * (y[n + k] - y0[n + k])
+                          for k in range(n)]
+                low, h = terms(y)
+                return y[n:] + solve(low, h, torque)
+        else:
+            def rate(t, y):  # Q held across the step
+                low, h = terms(y)
+                return y[n:] + solve(low, h, tau)
 
         tol = self.v["tolerance"]
         try:
-            y, substep, _ = integrate_dopri(rate, current_time, self.y, step_size, tol, tol, self.substep)
+            y, substep, _ = integrate_rk43(rate, current_time, self.y, step_size, tol, tol, self.substep)
         except (ArithmeticError, ValueError, OverflowError) as error:
             return f"state integration failed: {error}"
         if not all(math.isfinite(x) for x in y):
