@@ -21,6 +21,8 @@ from hydrocosim_fmu_core.physics.integrators import integrate_rk43
 from hydrocosim_fmu_core.physics.kinematics import matrix_rpy
 
 MEMO_SIZE = 8  # states whose (factor of M, h) are kept: one step's stages and the step before's end state
+MAX_SUBSTEPS = 2000  # per communication step: beyond, the inputs are no state of the mechanism's (a diverging
+# coupling's iterate): refused at once instead of integrated for seconds
 GROUPS = ("state", "dynamics", "pose", "energy")
 
 
@@ -162,7 +164,8 @@ class Mechanism(Slave):
 
         tol = self.v["tolerance"]
         try:
-            y, substep, _ = integrate_rk43(rate, current_time, self.y, step_size, tol, tol, self.substep)
+            y, substep, _ = integrate_rk43(rate, current_time, self.y, step_size, tol, tol, self.substep,
+                                           max_steps=MAX_SUBSTEPS)
         except (ArithmeticError, ValueError, OverflowError) as error:
             return f"state integration failed: {error}"
         if not all(math.isfinite(x) for x in y):

@@ -146,8 +146,9 @@ def _run_scenario(args):
 def _print_stats(s):
     print(f"{s['steps']} steps of {s['step']:g} s ({s['algorithm']}, extrapolation {s['extrapolation']}): "
           f"wall {s['wall_time']:.2f} s, in FMUs {s['fmu_time']:.2f} s, in the master {s['master_time']:.2f} s")
-    print(f"coupling iterations {s['iterations']} (unconverged steps {s['unconverged_steps']}), rejected steps "
-          f"{s['rejected_steps']}, energy residual at the power bonds {s['energy_residual']:.3g} J")
+    reduced = f", {s['reduced_order_steps']} with a lower-order hold" if s.get("reduced_order_steps") else ""
+    print(f"coupling iterations {s['iterations']} (unconverged steps {s['unconverged_steps']}{reduced}), rejected "
+          f"steps {s['rejected_steps']}, energy residual at the power bonds {s['energy_residual']:.3g} J")
 
 
 def cmd_run(args):

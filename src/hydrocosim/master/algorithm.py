@@ -17,6 +17,7 @@ class StepResult:
     held: np.ndarray        # the value each connection's input was held at over the step
     iterations: int = 0     # coupling iterations (passes over the units; 0: a single explicit pass)
     converged: bool = True  # False: an iterative scheme stopped at its iteration limit
+    order: int | None = None  # the hold rule's order used, where the algorithm chose one below the scenario's
 
 
 class Algorithm:

@@ -45,18 +45,45 @@ class Iterative(Algorithm):
     """Strong coupling: the step is repeated with rollback until the held inputs equal the hold rule applied
     to the end-of-step outputs (within coupling_tolerance), the interface solver (IQN-ILS or Aitken) proposing
     each next iterate. An iterate an FMU refuses is backed off towards the last accepted one; a refused
-    extrapolated predictor is replaced by the held last values."""
+    extrapolated predictor is replaced by the held last values. A step that does not converge, or that the
+    FMUs refuse, is taken again with a hold rule of lower order (down to the zero-order hold, whose fixed point
+    is the stablest), so that a large step works as typed."""
 
     needs_rollback = True
+    RESOLVED = 0.1  # a step resolves the interface if its fixed point is within this of the extrapolation
 
     def __init__(self, settings, **options):
         super().__init__(settings, **options)
         self.solver = SOLVERS[settings.coupling]()
 
     def step(self, system, t, h):
+        refused = result = None
+        for order in range(self.settings.extrapolation, -1, -1):
+            if refused is not None or result is not None:
+                system.rollback()
+            try:
+                result = self.iterate(system, t, h, order)
+            except FmuError as error:
+                refused, result = error, None
+                continue
+            if result.converged and (order == 0 or self.resolved(system.history, t, h, result.held, order)):
+                return result
+        if result is None:
+            raise refused
+        return result
+
+    def resolved(self, hist, t, h, x, order):
+        """Whether the hold polynomial of this order represents the interface over the step: its extrapolation
+        from the past points lands within RESOLVED (relative) of the fixed point. Where it does not (a step
+        long against the stiff coupling's period), a higher order amplifies rather than improves."""
+        predicted = hist.combine(hist.weights(t, h, fresh=False, order=order))
+        return bool(np.max(np.abs(x - predicted) / hist.scale(x)) <= self.RESOLVED)
+
+    def iterate(self, system, t, h, order):
+        """The fixed point of one step under the hold rule of the given order."""
         st, hist = self.settings, system.history
-        w_fresh = hist.weights(t, h, fresh=True)
-        x = system.extrapolated(t, h)
+        w_fresh = hist.weights(t, h, fresh=True, order=order)
+        x = hist.combine(hist.weights(t, h, fresh=False, order=order))
         self.solver.reset()
         values = np.zeros(len(x))
         x_ok = None  # the last iterate every FMU accepted
@@ -72,13 +99,14 @@ class Iterative(Algorithm):
             system.propagate(values)
             hx = w_fresh[0] * values + hist.combine(w_fresh[1:])
             if np.max(np.abs(hx - x) / hist.scale(hx)) <= st.coupling_tolerance:
-                return StepResult(x, it)
+                return StepResult(x, it, order=order)
             x = self.solver.update(x, hx)
-        if x_ok is not None and not np.array_equal(x, x_ok):  # end on a step the FMUs completed
+        if x_ok is None:
+            raise FmuError("every unit", "fmi2DoStep", 3, ["no iterate of the step was accepted"])
+        if not np.array_equal(x, x_ok):  # end on a step the FMUs completed
             system.rollback()
             system.step_all(x_ok, t, h)
-            x = x_ok
-        return StepResult(x, st.max_iterations, converged=False)
+        return StepResult(x_ok, st.max_iterations, converged=False, order=order)
 
     @staticmethod
     def back_off(x, x_ok, latest, refused):

@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import SimulationError
 from ..results import Results
 from .manipulators import EnergyCorrection
-from .observers import EnergyMonitor, Progress, Recorder
+from .observers import Diverged, DivergenceMonitor, EnergyMonitor, Progress, Recorder
 from .step_control import AdaptiveStep, FixedGrid
 from .system import FmuError
 
@@ -40,14 +40,15 @@ class Execution:
         self.system, self.algorithm = system, algorithm
         self.settings = st = system.scenario.settings
         self.recorder, self.energy = Recorder(system.scenario), EnergyMonitor(system.scenario)
-        self.observers = [self.recorder, self.energy]
+        self.divergence = DivergenceMonitor(system.scenario)
+        self.observers = [self.recorder, self.energy, self.divergence]
         if progress is not None:
             self.observers.append(Progress(progress, st.start_time, st.stop_time))
         self.control = AdaptiveStep(st, self.energy) if st.adaptive else FixedGrid(st)
         self.correction = EnergyCorrection(system.scenario, self.energy.bonds) if st.energy_correction else None
         if self.correction:
             system.manipulators.append(self.correction)
-        self.steps = self.iterations = self.unconverged = 0
+        self.steps = self.iterations = self.unconverged = self.reduced = 0
 
     def run(self) -> Results:
         """Simulate to the stop time; Results with complete=False if an FMU refused a step or Ctrl-C came."""
@@ -65,7 +66,9 @@ class Execution:
                 while t < stop and not interrupted:
                     t = self.advance(t)
             except FmuError as refused:  # an FMU call failed: keep what was computed
-                error = f"{phase} at t = {t:.9g} s failed: {refused}"
+                error = f"{phase} at t = {t:.9g} s failed: {refused}{self.divergence.diagnosis()}"
+            except Diverged as diverged:  # stopped before garbage is computed for long
+                error = str(diverged)
         if interrupted and error is None and t < stop:
             error = f"interrupted at t = {t:.9g} s"
         return self.results(error, bool(interrupted), time.perf_counter() - wall0)
@@ -111,6 +114,7 @@ class Execution:
             return False
         self.iterations += result.iterations
         self.unconverged += not result.converged
+        self.reduced += result.order is not None and result.order < self.settings.extrapolation
         if self.correction is not None:
             self.correction.observe(residual)
         self.energy.add(residual)
@@ -129,6 +133,7 @@ class Execution:
         stats = {"steps": len(rec.times) - 1, "step": st.step, "algorithm": st.algorithm,
                  "extrapolation": st.extrapolation, "propagation": st.propagation,
                  "iterations": self.iterations, "unconverged_steps": self.unconverged,
+                 "reduced_order_steps": self.reduced,
                  "rejected_steps": getattr(self.control, "rejected", 0), "energy_residual": self.energy.total,
                  "wall_time": wall, "fmu_time": fmu_time, "master_time": wall - fmu_time, "error": error,
                  "interrupted": interrupted}

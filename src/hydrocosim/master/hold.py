@@ -49,13 +49,14 @@ class History:
         del self.values[3:], self.times[3:]
         self.peak = np.maximum(self.peak, np.abs(values))
 
-    def nodes(self, t, h):
-        k = min(self.order, len(self.values) - 1)
+    def nodes(self, t, h, order=None):
+        k = min(self.order if order is None else order, len(self.values) - 1)
         return tuple((ht - t) / h for ht in self.times[:k + 1])
 
-    def weights(self, t, h, fresh):
-        """Hold weights over [t, t + h]: on past points, or on the end value (first) and past points."""
-        past = self.nodes(t, h)
+    def weights(self, t, h, fresh, order=None):
+        """Hold weights over [t, t + h] (of the history's order, or a lower one): on past points, or on the end
+        value (first) and past points."""
+        past = self.nodes(t, h, order)
         return hold_weights((1.0,) + past[:len(past) - 1]) if fresh else hold_weights(past)
 
     def combine(self, weights, i=None):

@@ -81,6 +81,52 @@ class EnergyMonitor(Observer):
         self.total += float(np.sum(residual))
 
 
+class Diverged(Exception):
+    """The coupling diverges: the message names the connection, the time, the growth and what to do."""
+
+
+ADVICE = ("use a smaller step (--step), the interface models across the cylinder-joint bonds (as in "
+          "scenarios/seed_three_link_impedance.toml), or --algorithm iterative")
+
+
+class DivergenceMonitor(Observer):
+    """Watches the connection values for the growth of a diverging coupling: a connection that outgrows, step
+    after step, the largest value it had before (each of the last RUN steps by at least STEP times, by FACTOR
+    over them). A start from rest or a motion that begins grows once, not step after step."""
+
+    RUN, STEP, FACTOR = 3, 3.0, 1e3
+
+    def __init__(self, scenario):
+        self.connections = scenario.connections
+        self.peak, self.growth = None, []  # the largest |value| so far; per step (factor, connection)
+
+    def started(self, system, t):
+        self.peak = np.abs(system.history.latest)
+
+    def accepted(self, system, t):
+        values = np.abs(system.history.latest)
+        seen = self.peak > 0
+        ratio = np.where(seen, values / np.where(seen, self.peak, 1.0), 0.0)
+        i = int(np.argmax(ratio))
+        self.growth = (self.growth + [(float(ratio[i]), i)])[-10:]
+        self.peak = np.maximum(self.peak, values)
+        last = self.growth[-self.RUN:]
+        factor = float(np.prod([g for g, _ in last]))
+        if len(last) == self.RUN and all(g >= self.STEP for g, _ in last) and factor >= self.FACTOR:
+            i = last[-1][1]
+            raise Diverged(f"the coupling diverges at t = {t:.9g} s: {self.connections[i]} grew {factor:.3g} times "
+                           f"over the last {self.RUN} steps, to {system.history.latest[i]:.4g}; {ADVICE}")
+
+    def diagnosis(self):
+        """After a failed step: what the recent growth says (a sentence to append, or "")."""
+        factor = float(np.prod([max(g, 1.0) for g, _ in self.growth])) if self.growth else 1.0
+        if factor < 10.0:
+            return ""
+        c = self.connections[max(self.growth)[1]]
+        return f"; the coupling was diverging ({c} and others grew {factor:.3g} times over the last " \
+               f"{len(self.growth)} steps): {ADVICE}"
+
+
 class Progress(Observer):
     """Calls progress(done, total) in simulated seconds after every accepted step."""
 

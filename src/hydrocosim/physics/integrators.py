@@ -55,7 +55,9 @@ def integrate_dopri(f, t, y, h, rtol, atol, substep=None, max_steps=100000):
         else:
             dt *= max(0.1, 0.9 * scale_err ** -0.2)
         if count > max_steps or dt < 1e-14 * h:
-            raise ArithmeticError("mechanism integration did not converge")
+            raise ArithmeticError(f"mechanism integration did not converge (more than {max_steps} substeps or a "
+                                  f"substep below 1e-14 of the step: the torques drive the joints faster than "
+                                  f"the step can follow)")
     return y, dt, count
 
 
@@ -101,5 +103,7 @@ def integrate_rk43(f, t, y, h, rtol, atol, substep=None, max_steps=100000):
         else:
             dt *= max(0.1, 0.9 * scale_err ** -0.25)
         if count > max_steps or dt < 1e-14 * h:
-            raise ArithmeticError("mechanism integration did not converge")
+            raise ArithmeticError(f"mechanism integration did not converge (more than {max_steps} substeps or a "
+                                  f"substep below 1e-14 of the step: the torques drive the joints faster than "
+                                  f"the step can follow)")
     return y, dt, count
