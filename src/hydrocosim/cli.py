@@ -94,10 +94,11 @@ def _parser():
     swp.add_argument("scenario", help="scenario TOML file with a [study] table")
     swp.add_argument("--scheduler", help="address of a running Dask scheduler (default: an embedded LocalCluster)")
     swp.add_argument("--workers", type=int, default=2, help="worker processes of the embedded cluster (default 2)")
-    swp.add_argument("--out", help="output folder (default: results/<scenario name>_study)")
+    swp.add_argument("--out", help="output folder (default: results/<name>_study, results/<name> if it ends so)")
     swp.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where FMUs are built (default: build/fmus)")
     swp.add_argument("--no-progress", action="store_true", help="no progress bar")
     swp.add_argument("--no-plots", action="store_true", help="write study.parquet only")
+    swp.add_argument("--dashboard", action="store_true", help="serve the embedded cluster's Dask dashboard (bokeh)")
     bld = sub.add_parser("build", help="build the FMUs a scenario needs and print their paths")
     bld.add_argument("scenario", nargs="?", help="scenario TOML file (default: the seed scenario)")
     bld.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
@@ -211,17 +212,16 @@ def cmd_export(args):
 def cmd_sweep(args):
     from .scenario import load_scenario
     from .study import load_study
-    from .sweep import summary_figure, sweep
+    from .sweep import default_out_dir, summary_figure, summary_line, sweep
     if args.workers < 1:
         raise InputError(f"--workers: must be a positive integer, got {args.workers}")
     scenario = load_scenario(args.scenario)
     study = load_study(scenario)
-    out = Path(args.out) if args.out else Path("results") / f"{scenario.path.stem}_study"
+    out = Path(args.out) if args.out else default_out_dir(scenario.path)
     rows, new = sweep(scenario, study, out, scheduler=args.scheduler, workers=args.workers, fmu_dir=args.fmu_dir,
-                      progress=not args.no_progress)
+                      progress=not args.no_progress, dashboard=args.dashboard)
     bad = [r for r in rows if r["status"] != "ok"]
-    print(f"wrote {out / 'study.parquet'}: {len(rows)} cases ({len(new)} run now, {len(rows) - len(new)} "
-          f"from an earlier run), {len(rows) - len(bad)} ok, {len(bad)} failed")
+    print(f"wrote {out / 'study.parquet'}: {summary_line(rows, new)}")
     for r in bad[:5]:
         print(f"  case {r['case']}: {r['status']}: {r['error']}", file=sys.stderr)
     if not args.no_plots:

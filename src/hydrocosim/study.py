@@ -39,6 +39,7 @@ class Study:
     metrics: dict  # name -> {"variable", "reduce" | "at", "band"}
     seed: int | None = None
     specs: dict = field(default_factory=dict)
+    units: dict = field(default_factory=dict)  # parameter label or metric name -> unit ("" when none)
 
     def label(self, key):
         return f"{key[0]}.{key[1]}"
@@ -59,7 +60,7 @@ def load_study(scenario):
     path = scenario.path
     data = tomllib.loads(path.read_text(encoding="utf-8")).get("study")
     if data is None:
-        _fail(path, "study", "missing: a sweep needs a [study] table (see hydrocosim.study)")
+        _fail(path, "study", "missing: a sweep needs a [study] table (see docs/studies.md)")
     if not isinstance(data, dict):
         _fail(path, "study", "must be a table")
     unknown = set(data) - {"method", "samples", "seed", "parameters", "metrics"}
@@ -104,7 +105,9 @@ def load_study(scenario):
         columns = [draw(rng, samples) for draw in axes]
         cases = [dict(zip(keys, (float(c[i]) for c in columns))) for i in range(samples)]
     metrics = _metrics(path, data.get("metrics"), scenario)
-    return Study(method, keys, cases, metrics, seed, specs)
+    units = {f"{i}.{p}": scenario.instances[i].variables[p].unit for i, p in keys}
+    units.update({name: metric_unit(scenario, spec) for name, spec in metrics.items()})
+    return Study(method, keys, cases, metrics, seed, specs, units)
 
 
 def _grid_axis(path, where, spec):
@@ -171,8 +174,8 @@ def _metrics(path, table, scenario):
         extra = set(spec) - {"variable", "reduce", "at", "band"}
         if extra:
             _fail(path, f"{where}.{sorted(extra)[0]}", "unknown key; allowed: variable, reduce, at, band")
-        if spec["variable"] not in recorded:
-            _fail(path, f"{where}.variable", f"{spec['variable']!r} is not recorded by the scenario")
+        if not isinstance(spec["variable"], str) or spec["variable"] not in recorded:
+            _fail(path, f"{where}.variable", _not_readable(scenario, spec["variable"]))
         if ("reduce" in spec) == ("at" in spec):
             _fail(path, where, "give exactly one of reduce = ... or at = <time>")
         if "reduce" in spec and spec["reduce"] not in REDUCTIONS:
@@ -183,8 +186,29 @@ def _metrics(path, table, scenario):
                 _fail(path, f"{where}.at", f"must be within the run, 0 to {scenario.settings.stop_time:g} s")
         if "band" in spec and not _number(path, f"{where}.band", spec["band"]) > 0:
             _fail(path, f"{where}.band", "must be positive")
-        out[name] = dict(spec)
+        out[name] = {k: float(v) if k in ("at", "band") else v for k, v in spec.items()}
     return out
+
+
+def _not_readable(scenario, ref):
+    """Why a metric cannot read `ref`: no such instance, no such variable, or a variable not in [record]."""
+    if not isinstance(ref, str) or "." not in ref:
+        return f"must be 'instance.variable', got {ref!r}"
+    inst_name, _, vname = ref.partition(".")
+    inst = scenario.instances.get(inst_name)
+    if inst is None:
+        return f"{ref!r}: unknown instance {inst_name!r}; allowed: {', '.join(scenario.instances)}"
+    if vname not in inst.variables:
+        return f"{ref!r}: instance {inst_name} ({inst.identifier}) has no variable {vname!r}"
+    return f"{ref!r} is not recorded by the scenario; add it to [record] variables"
+
+
+def metric_unit(scenario, spec):
+    """The unit of a metric: seconds for a settling time, else its variable's unit."""
+    if spec.get("reduce") == "settling_time":
+        return "s"
+    inst_name, _, vname = spec["variable"].partition(".")
+    return scenario.instances[inst_name].variables[vname].unit
 
 
 def case_scenario(scenario, values):

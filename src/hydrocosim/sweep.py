@@ -2,8 +2,12 @@
 or an existing scheduler given by its address. Cases run in worker processes (pythonfmu FMUs share one
 interpreter and its lock, so threads would not help); each worker unpacks the FMUs once and reuses them.
 Results go to one Parquet table, rewritten atomically after every finished case, so that a rerun
-resumes where a sweep stopped."""
+resumes where a sweep stopped: each case is keyed by a digest of what determines its result (the loaded
+scenario, the FMU files, its parameter values, the metric definitions) and runs again when its key changed."""
+import collections
+import dataclasses
 import hashlib
+import json
 import logging
 import os
 import tempfile
@@ -14,7 +18,10 @@ from .build import DEFAULT_FMU_DIR, fmu_paths
 from .errors import InputError, SimulationError
 from .study import case_scenario, metric
 
-FINISHED = ("ok", "failed", "invalid")
+# the parts of a case's key, each with the reason a case reruns when it changes
+KEY_PARTS = {"parameters_key": "parameters", "scenario_key": "scenario", "fmu_key": "FMUs", "metrics_key": "metrics"}
+SKIPPED = "key unchanged"
+SCENARIO_SKIP = ("path", "description", "reference", "variables")
 
 # per worker process: the FMU files of a sweep unpacked once (digest -> {file name: FmuArchive})
 _WORKER_FMUS = {}
@@ -85,7 +92,9 @@ def write_table(rows, path):
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        pq.write_table(pa.Table.from_pylist(sorted(rows, key=lambda r: r["case"])), tmp)
+        columns = list(dict.fromkeys(c for r in rows for c in r))  # every row the same columns, in order
+        rows = [{c: r.get(c) for c in columns} for r in sorted(rows, key=lambda r: r["case"])]
+        pq.write_table(pa.Table.from_pylist(rows), tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -93,9 +102,9 @@ def write_table(rows, path):
     return path
 
 
-def connect(scheduler=None, workers=2):
+def connect(scheduler=None, workers=2, dashboard=False):
     """(client, cluster or None): a client of the scheduler at `scheduler`, or of an embedded LocalCluster
-    of `workers` single-threaded processes on 127.0.0.1."""
+    of `workers` single-threaded processes on 127.0.0.1 (its dashboard on a free port there with `dashboard`)."""
     from distributed import Client, LocalCluster
     if scheduler:
         try:
@@ -103,55 +112,170 @@ def connect(scheduler=None, workers=2):
         except (OSError, TimeoutError, ValueError) as error:
             raise InputError(f"--scheduler {scheduler}: no Dask scheduler answers there ({error})") from None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           dashboard_address="127.0.0.1:0" if dashboard else None, silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
-def sweep(scenario, study, out_dir, scheduler=None, workers=2, fmu_dir=DEFAULT_FMU_DIR, progress=True,
-          on_result=None):
-    """Run the study's cases not yet in out_dir/study.parquet; returns (all rows, rows run now)."""
-    table = Path(out_dir) / "study.parquet"
-    labels = [f"{k[0]}.{k[1]}" for k in study.parameters]
-    previous = {r["case"]: r for r in read_table(table)}
-    rows, todo = [], []
-    for i, values in enumerate(study.cases):
-        old = previous.get(i)
-        if old and old["status"] in FINISHED and all(old.get(lab) == values[k] for lab, k in zip(labels, values)):
-            rows.append(old)
+def default_out_dir(scenario_path):
+    """results/<stem> when the scenario's stem already ends in "_study" (seed_study.toml -> results/seed_study),
+    else results/<stem>_study, apart from the results/<stem> that `hydrocosim run` writes."""
+    stem = Path(scenario_path).stem
+    return Path("results") / (stem if stem.endswith("_study") else f"{stem}_study")
+
+
+def _digest(data):
+    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":"), default=str).encode()).hexdigest()
+
+
+def _plain(obj, skip=()):
+    """A loaded scenario's objects as JSON data: dataclasses as tables of their fields (but `skip`), paths by name."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _plain(getattr(obj, f.name), skip) for f in dataclasses.fields(obj) if f.name not in skip}
+    if isinstance(obj, dict):
+        return {str(k): _plain(v, skip) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v, skip) for v in obj]
+    if isinstance(obj, Path):
+        return obj.name
+    return obj
+
+
+def scenario_data(scenario, swept=()):
+    """What of a loaded scenario determines a case's run, as data: its instances (model, size, parameters and
+    fixed inputs, but not the values of the swept parameters, which each case sets), connections, settings
+    (as loaded: overrides of load_scenario included) and record. Not its file's path, description or
+    [reference] table, nor the variables' declarations (the FMU files' digests stand for those)."""
+    data = _plain(scenario, SCENARIO_SKIP)
+    for inst_name, pname in swept:
+        data["instances"][inst_name]["parameters"].pop(pname, None)
+    return data
+
+
+def case_keys(scenario, study, bundle):
+    """For each case {part: digest} of what determines its result (the scenario, the FMU files, its parameter
+    values, the metric definitions) and "key", the digest of them all."""
+    files, placement = bundle
+    common = {"scenario_key": _digest(scenario_data(scenario, study.parameters)),
+              "fmu_key": _digest({inst: hashlib.sha256(files[name]).hexdigest() for inst, name in placement.items()}),
+              "metrics_key": _digest(study.metrics)}
+    out = []
+    for values in study.cases:
+        parts = {**common, "parameters_key": _digest({f"{k[0]}.{k[1]}": v for k, v in values.items()})}
+        out.append({"key": _digest([parts[p] for p in KEY_PARTS]), **parts})
+    return out
+
+
+def _rerun_reason(parts, same_key, same_case):
+    """Why a case runs: new, the parts of its key that changed since the table's row of that case, or a failure."""
+    if same_key is not None:
+        return "failed before"
+    if same_case is None:
+        return "new"
+    if not same_case.get("key"):
+        return "without key (older table)"
+    changed = [KEY_PARTS[p] for p in KEY_PARTS if same_case.get(p) != parts[p]]
+    return ", ".join(changed) + " changed"
+
+
+def plan(keys, previous):
+    """(rows kept, [(case, reason)] to run): a case whose key is in the earlier table with status ok is skipped
+    (its row kept, renumbered if need be), every other case runs, with the reason."""
+    by_key = {}
+    for r in previous:  # an ok row of a key before a failed one
+        if r.get("key") and (r["key"] not in by_key or r.get("status") == "ok"):
+            by_key[r["key"]] = r
+    by_case = {r.get("case"): r for r in previous}
+    kept, todo = [], []
+    for i, parts in enumerate(keys):
+        old = by_key.get(parts["key"])
+        if old is not None and old.get("status") == "ok":
+            kept.append({**old, "case": i, "reason": SKIPPED})
         else:
-            todo.append((i, values))
-    if not todo:
-        return rows, []
-    bundle = fmu_bundle(scenario, fmu_dir)
-    client, cluster = connect(scheduler, workers)
-    new = []
+            todo.append((i, _rerun_reason(parts, old, by_case.get(i))))
+    return kept, todo
+
+
+def _dashboard_check(scheduler):
+    if scheduler:
+        raise InputError("--dashboard: shows the embedded LocalCluster; a running scheduler serves its own "
+                         "dashboard (dask scheduler --dashboard-address)")
     try:
-        from distributed import as_completed
-        shared = client.scatter(bundle, broadcast=True)
-        futures = [client.submit(run_case, scenario, i, values, study.metrics, shared, pure=False,
-                                 key=f"hydrocosim-case-{i}-{os.getpid()}-{time.time_ns()}") for i, values in todo]
-        bar = None
-        if progress:
-            from tqdm import tqdm
-            bar = tqdm(total=len(study.cases), initial=len(rows), unit="case", desc="sweep")
-        for future in as_completed(futures):
-            row = future.result()
-            new.append(row)
-            rows.append(row)
-            write_table(rows, table)
-            if bar:
-                bad = sum(r["status"] != "ok" for r in rows)
-                bar.set_postfix(failed=bad)
-                bar.update(1)
-            if on_result:
-                on_result(row, client)
-        if bar:
-            bar.close()
+        import bokeh  # noqa: F401  (distributed serves the dashboard with it)
+    except ImportError:
+        raise InputError("--dashboard: needs bokeh, which is not installed: pip install bokeh "
+                         "(or pip install -e \".[dashboard]\")") from None
+
+
+def sweep(scenario, study, out_dir, scheduler=None, workers=2, fmu_dir=DEFAULT_FMU_DIR, progress=True,
+          on_result=None, dashboard=False):
+    """Run the study's cases whose key is not in out_dir/study.parquet with status ok; returns (all rows, rows
+    run now). Every row has its key, its parts and the reason it ran (or SKIPPED)."""
+    if dashboard:
+        _dashboard_check(scheduler)
+    table = Path(out_dir) / "study.parquet"
+    bundle = fmu_bundle(scenario, fmu_dir)
+    keys = case_keys(scenario, study, bundle)
+    rows, todo = plan(keys, read_table(table))
+    if not todo:
+        write_table(rows, table)
+        if dashboard:
+            print("dashboard: not started, no case to run", flush=True)
+        return rows, []
+    client, cluster = connect(scheduler, workers, dashboard)
+    if dashboard:
+        print(f"dashboard: {cluster.dashboard_link}", flush=True)
+    try:
+        new = _run(client, scenario, study, bundle, [(i, study.cases[i], keys[i], why) for i, why in todo], rows,
+                   table, progress, on_result)
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
     return rows, new
+
+
+def _run(client, scenario, study, bundle, todo, rows, table, progress, on_result):
+    """Submit the cases of `todo`, append each finished row to `rows` and rewrite the table; the rows run now."""
+    from distributed import as_completed
+    shared = client.scatter(bundle, broadcast=True)
+    futures = {client.submit(run_case, scenario, i, values, study.metrics, shared, pure=False,
+                             key=f"hydrocosim-case-{i}-{os.getpid()}-{time.time_ns()}"): (parts, why)
+               for i, values, parts, why in todo}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(study.cases), initial=len(rows), unit="case", desc="sweep")
+    new = []
+    for future in as_completed(futures):
+        parts, why = futures[future]
+        row = {**future.result(), **parts, "reason": why}
+        new.append(row)
+        rows.append(row)
+        write_table(rows, table)
+        if bar:
+            bar.set_postfix(failed=sum(r["status"] != "ok" for r in rows))
+            bar.update(1)
+        if on_result:
+            on_result(row, client)
+    if bar:
+        bar.close()
+    return new
+
+
+def summary_line(rows, new):
+    """What a sweep did: "9 cases, 3 run now (2 parameters changed; 1 new), 6 skipped (key unchanged), 8 ok,
+    1 failed"."""
+    reasons = collections.Counter(r["reason"] for r in new)
+    why = "; ".join(f"{n} {reason}" for reason, n in reasons.most_common())
+    bad = sum(r["status"] != "ok" for r in rows)
+    return (f"{len(rows)} cases, {len(new)} run now{f' ({why})' if why else ''}, {len(rows) - len(new)} skipped "
+            f"({SKIPPED}), {len(rows) - bad} ok, {bad} failed")
+
+
+def axis_label(study, name):
+    """A parameter's or metric's name with its unit: "G1.E [Pa]", "settle [s]"; the name alone without one."""
+    unit = study.units.get(name, "")
+    return f"{name} [{unit}]" if unit else name
 
 
 def summary_figure(rows, study, path):
@@ -173,9 +297,9 @@ def summary_figure(rows, study, path):
                 low = min(r[name] for r in ok)
                 ax.plot([r[label] for r in bad], [low] * len(bad), "x", color="tab:red", label="failed")
             if j == 0:
-                ax.set_ylabel(name)
+                ax.set_ylabel(axis_label(study, name))
             if i == len(names) - 1:
-                ax.set_xlabel(label)
+                ax.set_xlabel(axis_label(study, label))
             ax.grid(True, alpha=0.3)
             if len(set(r[label] for r in rows)) > 1 and min(r[label] for r in rows) > 0 and \
                     max(r[label] for r in rows) / min(r[label] for r in rows) > 20:
