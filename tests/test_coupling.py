@@ -88,12 +88,18 @@ def test_adaptive_step_varies_rejects_and_follows_its_tolerance(fmu_dir):
 
 
 def test_paper_step_is_stable_with_strong_coupling(fmu_dir):
-    """The paper's own 0.05 s communication step over the whole 4 s: iterative IQN-ILS with the input held
-    at its end-of-step value (implicit at the interface); iterates an FMU refuses are backed off."""
-    sc = load_scenario(SEED, step=0.05, algorithm="iterative", extrapolation=0)
+    """The paper's own 0.05 s communication step over the whole 4 s, as typed (the default extrapolation 2):
+    iterative IQN-ILS, which lowers the hold rule's order where the step does not resolve the interface (the
+    zero-order hold's fixed point is implicit Euler at the interface); iterates an FMU refuses are backed off."""
+    sc = load_scenario(SEED, step=0.05, algorithm="iterative")
+    assert sc.settings.extrapolation == 2
     res = co_simulate(sc, fmu_dir=fmu_dir)
     assert res.time[-1] == 4.0 and len(res.time) == 81
+    assert 0 < res.stats["reduced_order_steps"] < 80  # some steps resolve the quadratic hold, some do not
     ref = solve_reference(sc, rtol=1e-8, times=res.time)
     motion = max(float(np.max(np.abs(ref[n] - ref[n][0]))) for n in JOINTS)
     err = max(float(np.max(np.abs(res[n] - ref[n]))) for n in JOINTS)
-    assert err < 0.01 * motion  # measured 2.3e-3 rad of a 0.85 rad motion (0.27 %)
+    p_err = max(float(np.max(np.abs(res[f"G1.p{i}"] - ref[f"G1.p{i}"]))) for i in (1, 2))
+    print(f"iterative at 0.05 s: {err:.3g} rad of a {motion:.3g} rad motion, G1 pressures {p_err / 1e6:.3g} MPa")
+    assert p_err < 0.3e6  # measured 0.16 MPa: the locked oscillations after closing are damped by the scheme
+    assert err < 0.01 * motion  # measured 2.0e-3 rad of a 0.85 rad motion (0.24 %)

@@ -18,7 +18,7 @@ import pythonfmu
 from pythonfmu.builder import FmuBuilder
 
 from . import __version__
-from .errors import InputError
+from .errors import BuildError, InputError
 from .models import MODELS
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -149,7 +149,9 @@ def _compile_status_layer(out_dir):
            *(str(fmu_source_dir() / name) for name in STATUS_LAYER if name.endswith(".c")), "-ldl", "-lpthread"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
-        raise RuntimeError(f"compiling fmu_src/{STATUS_LAYER[0]} failed:\n{' '.join(cmd)}\n{done.stderr}")
+        said = next((line for line in done.stderr.splitlines() if "error" in line), done.stderr.strip()[:300])
+        raise BuildError(f"compiling fmu_src/{STATUS_LAYER[0]} failed: {compiler} exited with {done.returncode}"
+                         f"{': ' + said if said else ''} (CC names the compiler)")
     partial.replace(out)
     return out
 
@@ -178,6 +180,19 @@ def _digest(stage, model, size):
     return h.hexdigest()
 
 
+def writable_folder(folder, option):
+    """The folder, created if need be, after a check that files can be written there; else InputError naming
+    the option (the check comes before any simulation, so that no result is computed only to be lost)."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".hydrocosim_write_check_"):
+            pass
+    except OSError as error:
+        raise InputError(f"{option} {folder}: cannot write there ({error.strerror or error})") from None
+    return folder
+
+
 def build_fmu(model, size=None, out_dir=DEFAULT_FMU_DIR, force=False):
     """Build (or reuse, when up to date) the FMU of model with its build-time size; returns its path."""
     if model not in MODELS:
@@ -195,9 +210,9 @@ def build_fmu(model, size=None, out_dir=DEFAULT_FMU_DIR, force=False):
         if not force and target.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
             return target
         if not FmuBuilder.has_binary():
-            raise RuntimeError(f"pythonfmu was imported from {Path(pythonfmu.__file__).parent}, a copy without its "
+            raise BuildError(f"pythonfmu was imported from {Path(pythonfmu.__file__).parent}, a copy without its "
                                "binaries (an FMU's resources?): build the FMUs before loading FMUs in this process")
-        out_dir.mkdir(parents=True, exist_ok=True)
+        writable_folder(out_dir, "--fmu-dir")
         partial = out_dir / f".{identifier}.fmu.part"
         saved_path = list(sys.path)
         try:

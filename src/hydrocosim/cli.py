@@ -1,10 +1,11 @@
 """Command line: hydrocosim run | reference | export | build | sweep."""
 import argparse
+import os
 import sys
 from pathlib import Path
 
-from .build import DEFAULT_FMU_DIR, PACKAGE_DIR, build_fmu
-from .errors import InputError, SimulationError
+from .build import DEFAULT_FMU_DIR, PACKAGE_DIR, build_fmu, writable_folder
+from .errors import BuildError, InputError, SimulationError
 
 SEED = "seed_three_link.toml"
 RUN_OPTIONS = ("coupling", "coupling_tolerance", "max_iterations", "adaptive", "error_tolerance", "min_step",
@@ -107,7 +108,8 @@ def _parser():
 
 
 def _out_dir(args, scenario):
-    return Path(args.out) if args.out else Path("results") / scenario.path.stem
+    """The output folder, checked writable before anything is computed."""
+    return writable_folder(Path(args.out) if args.out else Path("results") / scenario.path.stem, "--out")
 
 
 def _progress(enabled):
@@ -155,11 +157,10 @@ def _print_stats(s):
 def cmd_run(args):
     from .build import fmu_paths
     from .master import co_simulate
-    from .plots import scenario_figures
+    from .plots import FIGURES, scenario_figures
     scenario = _run_scenario(args)
     out = _out_dir(args, scenario)
-    stale = [out / "results.csv", out / "results.partial.csv"]
-    stale += list(out.glob("fig[34]_*.png")) if out.is_dir() else []
+    stale = [out / "results.csv", out / "results.partial.csv"] + [p for pattern in FIGURES for p in out.glob(pattern)]
     for path in stale:  # nothing of an earlier run may pass for this run's output
         path.unlink(missing_ok=True)
     fmus = fmu_paths(scenario, args.fmu_dir)
@@ -190,8 +191,8 @@ def cmd_reference(args):
     from .reference import solve_reference
     from .scenario import load_scenario
     scenario = load_scenario(args.scenario or default_scenario(), step=args.step, stop_time=args.stop)
-    results = solve_reference(scenario, rtol=args.rtol)
     out = _out_dir(args, scenario)
+    results = solve_reference(scenario, rtol=args.rtol)
     path = results.write_csv(out / "reference.csv")
     s = results.stats
     print(f"wrote {path}")
@@ -203,6 +204,14 @@ def cmd_export(args):
     from . import export
     from .scenario import load_scenario
     scenario = load_scenario(args.scenario, step=args.step, stop_time=args.stop)
+    out = Path(args.out)
+    if args.target == "osp":
+        writable_folder(out, "--out")
+    elif out.is_dir():
+        raise InputError(f"--out {out}: is a folder; {args.target} writes one file (e.g. --out {out / 'x'}."
+                         f"{'ssp' if args.target == 'ssp' else 'fmu'})")
+    else:
+        writable_folder(out.parent, "--out")
     path, note = export.export(scenario, args.target, args.out, fmu_dir=args.fmu_dir,
                                interface_models=not args.no_interface_models)
     print(note)
@@ -218,7 +227,7 @@ def cmd_sweep(args):
         raise InputError(f"--workers: must be a positive integer, got {args.workers}")
     scenario = load_scenario(args.scenario)
     study = load_study(scenario)
-    out = Path(args.out) if args.out else default_out_dir(scenario.path)
+    out = writable_folder(Path(args.out) if args.out else default_out_dir(scenario.path), "--out")
     rows, new = sweep(scenario, study, out, scheduler=args.scheduler, workers=args.workers, fmu_dir=args.fmu_dir,
                       progress=not args.no_progress, dashboard=args.dashboard)
     bad = [r for r in rows if r["status"] != "ok"]
@@ -244,12 +253,24 @@ def main(argv=None):
                 "sweep": cmd_sweep}
     try:
         return commands[args.command](args)
-    except (InputError, SimulationError) as error:
+    except (InputError, SimulationError, BuildError) as error:
         print(f"hydrocosim: error: {error.args[0]}", file=sys.stderr)
         return error.exit_code
     except KeyboardInterrupt:
         print("hydrocosim: interrupted; no results written", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of stdout went away (| head): nothing more can be said there
+        sys.stdout = open(os.devnull, "w")  # so that the interpreter's flush at exit is quiet
+        return 1
+    except OSError as error:  # a file that cannot be read or written after the checks (a full disk, ...)
+        print(f"hydrocosim: error: {error.filename or ''}: {error.strerror or error}", file=sys.stderr)
+        return 1
+    except Exception as error:
+        if os.environ.get("HYDROCOSIM_DEBUG"):
+            raise
+        print(f"hydrocosim: internal error: {type(error).__name__}: {error} (a bug of hydrocosim: please report "
+              f"it; HYDROCOSIM_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -11,3 +11,9 @@ class SimulationError(Exception):
     """A run that could not be completed (an FMU refused a step): exit code 1."""
 
     exit_code = 1
+
+
+class BuildError(Exception):
+    """An FMU could not be built (a compiler that fails, a pythonfmu without its binaries): exit code 1."""
+
+    exit_code = 1

@@ -1,4 +1,5 @@
-"""Plots in the manner of the paper: Fig. 3, dq_k(t) = q_k(t) - q_k(0); Fig. 4, the chamber pressures."""
+"""Plots in the manner of the paper: Fig. 3, dq_k(t) = q_k(t) - q_k(0); Fig. 4, the chamber pressures; and for
+joint control the tracking of the targets and the tool path. Only the paper's own example is titled after it."""
 from pathlib import Path
 
 import matplotlib
@@ -7,8 +8,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+FIGURES = ("fig3_joint_angles_*.png", "fig4_pressures_*.png", "tracking.png", "tool_path_*.png")  # what a run writes
 
-def joint_angles_figure(results, mechanism, path, reference=None):
+
+def joint_angles_figure(results, mechanism, path, reference=None, paper=True):
     """dq_k(t) for every joint of the mechanism instance (paper Fig. 3)."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
     k = 1
@@ -22,7 +25,7 @@ def joint_angles_figure(results, mechanism, path, reference=None):
         k += 1
     ax.set_xlabel("t, s")
     ax.set_ylabel("$\\Delta q_k = q_k(t) - q_k(0)$, rad")
-    ax.set_title("Joint angles (cf. paper Fig. 3)")
+    ax.set_title(f"Joint angles of {mechanism}" + (" (cf. paper Fig. 3)" if paper else ""))
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
@@ -31,7 +34,7 @@ def joint_angles_figure(results, mechanism, path, reference=None):
     return Path(path)
 
 
-def pressures_figure(results, cylinder, path, working=1):
+def pressures_figure(results, cylinder, path, working=1, paper=True):
     """The two chamber pressures of one cylinder, working chamber black, draining blue (paper Fig. 4)."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
     draining = 2 if working == 1 else 1
@@ -42,7 +45,7 @@ def pressures_figure(results, cylinder, path, working=1):
             label=f"p{draining}, draining ({name[draining]} chamber)")
     ax.set_xlabel("t, s")
     ax.set_ylabel("pressure, MPa")
-    ax.set_title(f"Chamber pressures of {cylinder} (cf. paper Fig. 4)")
+    ax.set_title(f"Chamber pressures of {cylinder}" + (" (cf. paper Fig. 4)" if paper else ""))
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
@@ -91,10 +94,18 @@ def tip_path_figure(results, mechanism, path):
     return Path(path)
 
 
+def papers_example(scenario):
+    """Whether the scenario is the paper's example: its Mechanisms have the declared link data (the paper's)."""
+    mechanisms = [i for i in scenario.instances.values() if i.model == "Mechanism"]
+    declared = lambda i: all(i.parameter(n) == v.spec.start for n, v in i.variables.items()  # noqa: E731
+                             if v.causality == "parameter")
+    return bool(mechanisms) and all(i.size == 3 and declared(i) for i in mechanisms)
+
+
 def scenario_figures(results, scenario, out_dir, reference=None):
     """Fig. 3 for each Mechanism instance and Fig. 4 for each HydraulicCylinder instance; with joint
     control, the tracking of the targets and the tool path."""
-    out_dir = Path(out_dir)
+    out_dir, paper = Path(out_dir), papers_example(scenario)
     paths = []
     feeds = {c.dst: c.src for c in scenario.connections}
     pairs = []
@@ -115,11 +126,12 @@ def scenario_figures(results, scenario, out_dir, reference=None):
     for inst in scenario.instances.values():
         if inst.model == "Mechanism" and f"{inst.name}.q[1]" in results.names:
             paths.append(joint_angles_figure(results, inst.name, out_dir / f"fig3_joint_angles_{inst.name}.png",
-                                             reference))
+                                             reference, paper))
         if inst.model == "HydraulicCylinder" and f"{inst.name}.p1" in results.names:
             src = feeds.get((inst.name, "u"))
             column = f"{src[0]}.{src[1]}" if src else None
             u = results[column] if column in results.names else np.array([inst.inputs.get("u", 1.0)])
             working = 1 if np.sum(u) >= 0 else 2
-            paths.append(pressures_figure(results, inst.name, out_dir / f"fig4_pressures_{inst.name}.png", working))
+            paths.append(pressures_figure(results, inst.name, out_dir / f"fig4_pressures_{inst.name}.png", working,
+                                          paper))
     return paths

@@ -11,7 +11,7 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .errors import InputError
+from .errors import InputError, SimulationError
 from .models import cylinder as cylinder_model
 from .models import mechanism as mechanism_model
 from .models.valve_program import TABLE
@@ -205,7 +205,7 @@ def solve_reference(scenario, rtol=None, method=None, times=None):
     for a, b in zip(cuts[:-1], cuts[1:]):  # integrate between the kinks of the valve programs
         sol = solve_ivp(model.rhs, (a, b), x, method=method, rtol=rtol, atol=atol, dense_output=True)
         if not sol.success:
-            raise ArithmeticError(f"reference solver failed on [{a}, {b}]: {sol.message}")
+            raise SimulationError(f"{scenario.path}: reference: the solver failed on [{a:g}, {b:g}] s: {sol.message}")
         nfev += sol.nfev
         mask = (times >= a) & (times <= b)
         states[mask] = sol.sol(times[mask]).T

@@ -312,6 +312,33 @@ def _load_instance(chk, name, table, base):
     return inst
 
 
+JOINT_FRAME = ("L", "rpy")  # a cylinder's joint origin and axis rotation: its joint's, in the Mechanism
+
+
+def _joint_frames(chk, instances, connections):
+    """Each cylinder on a Mechanism's joint k has that joint's frame: its L and rpy are the Mechanism's
+    L[k,1..3] and rpy[k,1..3], taken from it where the scenario leaves them out, refused where they differ."""
+    feeds = {c.dst: c.src for c in connections}
+    for inst in instances.values():
+        src = feeds.get((inst.name, "q"))
+        arm = instances[src[0]] if src else None
+        if inst.model != "HydraulicCylinder" or arm is None or arm.model != "Mechanism" or not src[1].startswith("q["):
+            continue
+        k = src[1][2:-1]
+        for name in JOINT_FRAME:
+            joint = [float(arm.parameter(f"{name}[{k},{j}]")) for j in (1, 2, 3)]
+            given = [inst.parameters.get(f"{name}[{j}]") for j in (1, 2, 3)]
+            if all(v is None for v in given):
+                inst.parameters.update({f"{name}[{j}]": joint[j - 1] for j in (1, 2, 3)})
+                continue
+            mine = [float(inst.parameter(f"{name}[{j}]")) for j in (1, 2, 3)]
+            if any(abs(a - b) > 1e-12 * max(1.0, abs(b)) for a, b in zip(mine, joint)):
+                chk.fail(f"instances.{inst.name}.parameters.{name}",
+                         f"{inst.name}.{name} = {mine} differs from {arm.name}.{name}[{k},1..3] = {joint} of the joint "
+                         f"{inst.name} drives ({src[0]}.{src[1]}); give the same values or leave {name} out (then "
+                         f"it is taken from {arm.name})")
+
+
 def initial_joint_angle(scenario, inst):
     """q of a cylinder at the start: its fixed input, its start value, or the q0 of the joint it is on
     (None when it comes from something else)."""
@@ -422,6 +449,7 @@ def load_scenario(path: str | Path, step: float | None = None, stop_time: float 
         chk.fail("instances", "missing: a scenario needs at least one instance")
     instances = {name: _load_instance(chk, name, table, path.parent) for name, table in raw.items()}
     connections = _connections(chk, data.get("connections", []), instances)
+    _joint_frames(chk, instances, connections)
     if settings.algorithm == "gauss-seidel" or "order" in sim:
         order = sim.get("order", list(instances))
         if not isinstance(order, list) or sorted(order) != sorted(instances):
