@@ -184,12 +184,17 @@ def writable_folder(folder, option):
     """The folder, created if need be, after a check that files can be written there; else InputError naming
     the option (the check comes before any simulation, so that no result is computed only to be lost)."""
     folder = Path(folder)
+    created = [p for p in (folder, *folder.parents) if not p.exists()]  # left as they were after the check
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".hydrocosim_write_check_"):
             pass
     except OSError as error:
         raise InputError(f"{option} {folder}: cannot write there ({error.strerror or error})") from None
+    finally:
+        for path in created:
+            if path.is_dir():
+                path.rmdir()
     return folder
 
 

@@ -90,25 +90,33 @@ ADVICE = ("use a smaller step (--step), the interface models across the cylinder
 
 
 class DivergenceMonitor(Observer):
-    """Watches the connection values for the growth of a diverging coupling: a connection that outgrows, step
-    after step, the largest value it had before (each of the last RUN steps by at least STEP times, by FACTOR
-    over them). A start from rest or a motion that begins grows once, not step after step."""
+    """Watches the efforts of the power bonds (the cylinders' torques on the joints) for the growth of a
+    diverging coupling: one that outgrows, step after step, the largest value it had before (each of the last
+    RUN steps by at least STEP times, by FACTOR over them). A motion that begins grows once, not step after
+    step; a torque, unlike a rate starting from rest or an opening at zero, is no round-off at the start."""
 
     RUN, STEP, FACTOR = 3, 3.0, 1e3
+    NOISE = 1e-6  # of the largest value of its unit: below, a connection's value is round-off, not a signal
 
     def __init__(self, scenario):
         self.connections = scenario.connections
+        self.watched = [e for e, _ in power_bonds(scenario)]
+        self.same_unit = np.ones((len(self.watched), len(self.watched)), dtype=bool)  # all N.m
         self.peak, self.growth = None, []  # the largest |value| so far; per step (factor, connection)
 
     def started(self, system, t):
-        self.peak = np.abs(system.history.latest)
+        self.peak = np.abs(system.history.latest[self.watched])
 
     def accepted(self, system, t):
-        values = np.abs(system.history.latest)
-        seen = self.peak > 0
-        ratio = np.where(seen, values / np.where(seen, self.peak, 1.0), 0.0)
-        i = int(np.argmax(ratio))
-        self.growth = (self.growth + [(float(ratio[i]), i)])[-10:]
+        if not self.watched:
+            return
+        values = np.abs(system.history.latest[self.watched])
+        scale = self.NOISE * np.max(np.where(self.same_unit, np.maximum(self.peak, values), 0.0), axis=1)
+        before = np.maximum(self.peak, scale)
+        seen = before > 0
+        ratio = np.where(seen, values / np.where(seen, before, 1.0), 0.0)
+        i = self.watched[int(np.argmax(ratio))]
+        self.growth = (self.growth + [(float(np.max(ratio)), i)])[-10:]
         self.peak = np.maximum(self.peak, values)
         last = self.growth[-self.RUN:]
         factor = float(np.prod([g for g, _ in last]))
