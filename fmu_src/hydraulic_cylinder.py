@@ -1,7 +1,7 @@
 """HydraulicCylinder FMU: one valve-controlled cylinder G_k turning joint k (paper eqs. 1-6).
 
-Over a step the chamber pressures follow eqs. 4-5 with the held joint angle and rate (adaptive
-TR-BDF2, closed-form implicit stages). Switching on any effect beyond the paper (end stops, friction,
+Over a step the chamber pressures follow eqs. 4-5 with the held joint angle and rate (solved exactly:
+physics.hydraulics.chamber_step_exact). Switching on any effect beyond the paper (end stops, friction,
 leakage, relief, cavitation, air, hoses, valve transition, spool dynamics, overlap, rated flow) moves
 the chambers to the general balance of physics.chambers, integrated by an adaptive Rosenbrock W-method (ode23s). The outputs dQ_dq, dQ_dqd, dQ_dt describe how Q would change
 across a step, for a Mechanism that models its actuators across a step (inputs K, D, dQdt).
@@ -68,6 +68,7 @@ class HydraulicCylinder(Slave):
         self.rod_effects = bool(on & set(ROD_SWITCHES))
         self.general = bool(on - set(ROD_SWITCHES))  # the chambers need the general balance
         self.par = dict(v)
+        self.kin_memo = None
 
     def initial_state(self):
         self.derive()
@@ -83,16 +84,19 @@ class HydraulicCylinder(Slave):
             return self.predicted[2], self.predicted[3]
         return self.v["q"], self.v["qd"]
 
-    def kinematics(self):
-        a, L, b, d, c = self.geometry
-        return kin.cylinder_kinematics(self.joint()[0], a, L, b, d, c)
+    def kinematics(self, second=False):
+        """(s, s') at the joint angle, or (s, s', s''); kept for the angle last asked about (a step and its
+        outputs ask four times)."""
+        q = self.joint()[0]
+        if self.kin_memo is None or self.kin_memo[0] != q:
+            a, L, b, d, c = self.geometry
+            self.kin_memo = (q, kin.cylinder_kinematics_second(q, a, L, b, d, c))
+        return self.kin_memo[1] if second else self.kin_memo[1][:2]
 
     def compute_outputs(self):
         v = self.v
         try:
-            s, sp = self.kinematics()
-            a, L, b, _, c = self.geometry
-            spp = kin.transfer_function_derivative(self.joint()[0], a, L, b, c)
+            s, sp, spp = self.kinematics(second=True)
         except ValueError:  # hinges coincide at this q: no force direction; doStep refuses such a q
             s, sp, spp = -v["d"], 0.0, 0.0
         p1, p2 = self.pressures(s)
@@ -112,7 +116,7 @@ class HydraulicCylinder(Slave):
             v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = f["Q_leak"], f["Q_relief1"], f["Q_relief2"]
             net = (f["Qv1"] + f["leak1"] - f["Q_relief1"], f["Qv2"] + f["leak2"] - f["Q_relief2"])
             moduli = [fluid_modulus(p, self.par) for p in (p1, p2)]
-            conductances = [self.conductance(y, i) for i in (0, 1)]
+            conductances = chambers.net_inflow_conductances(y, self.spool, v["u"], self.par)
         else:
             vols = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
             v["Qv1"], v["Qv2"] = hyd.valve_flows(v["u"], p1, p2, v["p_supply"], v["p_tank"], v["mu"], v["rho"])
@@ -149,18 +153,6 @@ class HydraulicCylinder(Slave):
         if v["Minv"] > 0.0 and sp != 0.0:  # a known joint inertia: no reversal within a step
             n_fric = rod.limited_friction(n_fric, sd, 1.0 / (v["Minv"] * sp * sp), self.last_step)
         return n_stop, n_fric, k, c - rod.friction_slope(sd, *args)
-
-    def conductance(self, y, i):
-        """|d(net inflow of chamber i)/dp_i| of the general balance, by a central difference."""
-        dp = 1e-6 * self.v["p_supply"]
-        hi, lo = list(y), list(y)
-        hi[i] += dp
-        lo[i] -= dp
-        key = ("Qv1", "leak1", "Q_relief1") if i == 0 else ("Qv2", "leak2", "Q_relief2")
-        u, par = self.v["u"], self.par
-        fh, fl = chambers.flows(hi, self.spool, u, par), chambers.flows(lo, self.spool, u, par)
-        net = lambda f: f[key[0]] + f[key[1]] - f[key[2]]  # noqa: E731
-        return abs(net(fh) - net(fl)) / (2.0 * dp)
 
     def do_step(self, current_time, step_size):
         refusal = step_refusal(self, step_size)
@@ -226,16 +218,19 @@ class HydraulicCylinder(Slave):
 
             def rates(t, p):
                 return chambers.chamber_rates(p, s, sd, chambers.spool_at(spool, u, t, par), u, par)
-            scale = [v["p_supply"]] * 2
-            p, sub = stiff.integrate_stiff(rates, [p1, p2], h, [atol] * 2, scale, subs[0],
-                                           lambda p: chambers.project(p, par))
+
+            def linearization(t, p, _):
+                return chambers.chamber_linearization(p, s, sd, chambers.spool_at(spool, u, t, par), u, par)
+            p, sub, _ = stiff.integrate_stiff_fsal(rates, [p1, p2], h, [atol] * 2, linearization, subs[0],
+                                                   lambda p: chambers.project(p, par))
             return p[0], p[1], [sub, None], chambers.spool_at(spool, u, h, par)
         vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
         src1, src2 = hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"])
         k = v["mu"] * abs(v["u"]) * math.sqrt(2.0 / v["rho"])
-        p1, sub1, _ = hyd.integrate_chamber(p1, h, v["E"] / vol1, k, src1, -v["F1"] * sd, atol, subs[0])
-        p2, sub2, _ = hyd.integrate_chamber(p2, h, v["E"] / vol2, k, src2, v["F2"] * sd, atol, subs[1])
-        return p1, p2, [sub1, sub2], spool
+        # held s, s': each chamber's eq. 4-5 solved exactly over h (no substeps, no tolerance needed)
+        p1 = hyd.chamber_step_exact(p1, h, v["E"] / vol1, k, src1, -v["F1"] * sd)
+        p2 = hyd.chamber_step_exact(p2, h, v["E"] / vol2, k, src2, v["F2"] * sd)
+        return p1, p2, subs, spool
 
     def generalized_force(self, p1, p2, s, sd, sp):
         """Q = (p1 F1 - p2 F2 + N_stop - N_fric) s' (eqs. 3, 6 with the rod effects)."""

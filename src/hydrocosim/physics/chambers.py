@@ -43,30 +43,38 @@ def volumes(s, par):
     return v1, v2
 
 
+def _edge_flow(area, up, down, c, par):
+    """Regularized orifice flow through one edge of opening `area` from pressure up to down."""
+    if area <= 0.0:
+        return 0.0
+    p_tr = (valve.transition_pressure(area, par["mu"], par["rho"], par["nu"], par["Re_crit"])
+            if par["Re_crit"] > 0.0 else par["p_transition"])
+    p_tr = max(p_tr, MIN_TRANSITION * par["p_supply"])
+    return valve.regularized_orifice_flow(c * area, up, down, p_tr)
+
+
 def edge_flows(x, p1, p2, par):
     """(valve flow into chamber 1, into chamber 2): supply and tank edges of a 4/3 spool at opening x."""
     c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
     a_p1, a_1t, a_p2, a_2t = valve.edge_areas(x, par["overlap"])
     ps, pt = par["p_supply"], par["p_tank"]
-
-    def q(area, up, down):
-        if area <= 0.0:
-            return 0.0
-        p_tr = (valve.transition_pressure(area, par["mu"], par["rho"], par["nu"], par["Re_crit"])
-                if par["Re_crit"] > 0.0 else par["p_transition"])
-        p_tr = max(p_tr, MIN_TRANSITION * ps)
-        return valve.regularized_orifice_flow(c * area, up, down, p_tr)
-    return q(a_p1, ps, p1) - q(a_1t, p1, pt), q(a_p2, ps, p2) - q(a_2t, p2, pt)
+    return (_edge_flow(a_p1, ps, p1, c, par) - _edge_flow(a_1t, p1, pt, c, par),
+            _edge_flow(a_p2, ps, p2, c, par) - _edge_flow(a_2t, p2, pt, c, par))
 
 
-def flows(p, spool, u, par):
-    """Every flow of the balance at pressures p = (p1, p2): dict of valve, leakage, relief flows (m3/s)."""
-    p1, p2 = p[0], p[1]
-    x = spool_opening(spool, u, par)
+def _all_flows(p1, p2, x, par):
+    """(Qv1, Qv2, leak1, leak2, Q_leak, Q_relief1, Q_relief2) at pressures p1, p2 and opening x."""
     qv1, qv2 = edge_flows(x, p1, p2, par)
     l1, l2, q_int = fluid.leakage_flows(p1, p2, par["p_tank"], par["G_int"], par["G_ext1"], par["G_ext2"])
     r1 = fluid.relief_flow(p1, par["p_relief1"], par["G_relief"])
     r2 = fluid.relief_flow(p2, par["p_relief2"], par["G_relief"])
+    return qv1, qv2, l1, l2, q_int, r1, r2
+
+
+def flows(p, spool, u, par):
+    """Every flow of the balance at pressures p = (p1, p2): dict of valve, leakage, relief flows (m3/s)."""
+    x = spool_opening(spool, u, par)
+    qv1, qv2, l1, l2, q_int, r1, r2 = _all_flows(p[0], p[1], x, par)
     return {"Qv1": qv1, "Qv2": qv2, "leak1": l1, "leak2": l2, "Q_leak": q_int, "Q_relief1": r1, "Q_relief2": r2,
             "x": x}
 
@@ -74,12 +82,11 @@ def flows(p, spool, u, par):
 def chamber_rates(p, s, sd, spool, u, par):
     """(dp1/dt, dp2/dt) at rod position s and velocity sd, spool states `spool`, command u."""
     p1, p2 = p[0], p[1]
-    f = flows(p, spool, u, par)
+    qv1, qv2, l1, l2, _, r1, r2 = _all_flows(p1, p2, spool_opening(spool, u, par), par)
     vol1, vol2 = volumes(s, par)
-    e1 = fluid.effective_bulk_modulus(p1, par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
-    e2 = fluid.effective_bulk_modulus(p2, par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
-    dp1 = e1 / vol1 * (f["Qv1"] + f["leak1"] - f["Q_relief1"] - par["F1"] * sd)
-    dp2 = e2 / vol2 * (f["Qv2"] + f["leak2"] - f["Q_relief2"] + par["F2"] * sd)
+    mod = (par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
+    dp1 = fluid.effective_bulk_modulus(p1, *mod) / vol1 * (qv1 + l1 - r1 - par["F1"] * sd)
+    dp2 = fluid.effective_bulk_modulus(p2, *mod) / vol2 * (qv2 + l2 - r2 + par["F2"] * sd)
     if par["cavitation"]:
         dp1 = fluid.cavitation_rate(p1, dp1, par["p_vapor"])
         dp2 = fluid.cavitation_rate(p2, dp2, par["p_vapor"])
@@ -91,3 +98,82 @@ def project(p, par):
     if par["cavitation"]:
         return [max(p[0], par["p_vapor"]), max(p[1], par["p_vapor"])]
     return p
+
+
+# ---------------------------------------------------------------- analytic linearization of the balance
+
+def _edge_slopes(area, up, down, c, par):
+    """(dq/d(up), dq/d(area)) of one edge's regularized orifice flow q(area; up -> down)."""
+    if area <= 0.0:
+        return 0.0, 0.0
+    ps = par["p_supply"]
+    floor = MIN_TRANSITION * ps
+    if par["Re_crit"] > 0.0:
+        p_tr = valve.transition_pressure(area, par["mu"], par["rho"], par["nu"], par["Re_crit"])
+        dtr = -p_tr / area if p_tr > floor else 0.0  # p_tr ~ 1 / D_h^2 ~ 1 / area
+    else:
+        p_tr, dtr = par["p_transition"], 0.0
+    if p_tr <= floor:
+        p_tr, dtr = floor, 0.0
+    d_up = valve.regularized_orifice_slope(c * area, up, down, p_tr)
+    d_area = valve.regularized_orifice_flow(c, up, down, p_tr) + \
+        valve.regularized_orifice_transition_slope(c * area, up, down, p_tr) * dtr
+    return d_up, d_area
+
+
+def edge_flow_slopes(x, p1, p2, par):
+    """(dQv1/dp1, dQv2/dp2, dQv1/dx, dQv2/dx) of edge_flows at opening x (eqs. 4, 5 regularized)."""
+    c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
+    a_p1, a_1t, a_p2, a_2t = valve.edge_areas(x, par["overlap"])
+    ps, pt = par["p_supply"], par["p_tank"]
+    s_p1, s_1t = _edge_slopes(a_p1, ps, p1, c, par), _edge_slopes(a_1t, p1, pt, c, par)
+    s_p2, s_2t = _edge_slopes(a_p2, ps, p2, c, par), _edge_slopes(a_2t, p2, pt, c, par)
+    # dq/dp of q(A; up -> down) is -dq/d(up) for p = down and dq/d(up) for p = up; dA/dx = +-1 on an open edge
+    return (-s_p1[0] - s_1t[0], -s_p2[0] - s_2t[0],
+            s_p1[1] + s_1t[1], -s_p2[1] - s_2t[1])
+
+
+def chamber_linearization(p, s, sd, spool, u, par):
+    """(J, dfdt): J[i][j] = d(dp_i/dt)/dp_j of chamber_rates and dfdt[i] its rate of change through the
+    spool's motion at held p, analytic (eqs. 4, 5 generalized)."""
+    p1, p2 = p[0], p[1]
+    x = spool_opening(spool, u, par)
+    f = flows(p, spool, u, par)
+    vol1, vol2 = volumes(s, par)
+    g1, g2, dx1, dx2 = edge_flow_slopes(x, p1, p2, par)
+    gi = par["G_int"]
+    n1 = f["Qv1"] + f["leak1"] - f["Q_relief1"] - par["F1"] * sd
+    n2 = f["Qv2"] + f["leak2"] - f["Q_relief2"] + par["F2"] * sd
+    dn11 = g1 - gi - par["G_ext1"] - fluid.relief_slope(p1, par["p_relief1"], par["G_relief"])
+    dn22 = g2 - gi - par["G_ext2"] - fluid.relief_slope(p2, par["p_relief2"], par["G_relief"])
+    mod = (par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
+    e1, e2 = fluid.effective_bulk_modulus(p1, *mod), fluid.effective_bulk_modulus(p2, *mod)
+    de1, de2 = fluid.effective_bulk_modulus_slope(p1, *mod), fluid.effective_bulk_modulus_slope(p2, *mod)
+    n = spool_states(par)
+    if n:
+        xd = valve.spool_rate(spool[0], spool[1] if n == 2 else 0.0, u, n, par["tau_valve"]) * \
+            valve.saturation_slope(spool[0], par["u_sat"])
+    else:
+        xd = 0.0
+    rows = [[(de1 * n1 + e1 * dn11) / vol1, e1 * gi / vol1], [e2 * gi / vol2, (de2 * n2 + e2 * dn22) / vol2]]
+    dfdt = [e1 / vol1 * dx1 * xd, e2 / vol2 * dx2 * xd]
+    if par["cavitation"]:  # a chamber held at the vapour pressure has dp/dt = 0 whatever p and t
+        pv = par["p_vapor"]
+        for i, (pi, rate) in enumerate(((p1, e1 * n1 / vol1), (p2, e2 * n2 / vol2))):
+            if pi <= pv and rate < 0.0:
+                rows[i], dfdt[i] = [0.0, 0.0], 0.0
+    return rows, dfdt
+
+
+def chamber_jacobian(p, s, sd, spool, u, par):
+    """d(dp_i/dt)/dp_j of chamber_rates, analytic (eqs. 4, 5 generalized)."""
+    return chamber_linearization(p, s, sd, spool, u, par)[0]
+
+
+def net_inflow_conductances(p, spool, u, par):
+    """(|d(net inflow of chamber 1)/dp1|, |d(net inflow of chamber 2)/dp2|): valve edges, leakage and relief."""
+    x = spool_opening(spool, u, par)
+    g1, g2, _, _ = edge_flow_slopes(x, p[0], p[1], par)
+    gi = par["G_int"]
+    return (abs(g1 - gi - par["G_ext1"] - fluid.relief_slope(p[0], par["p_relief1"], par["G_relief"])),
+            abs(g2 - gi - par["G_ext2"] - fluid.relief_slope(p[1], par["p_relief2"], par["G_relief"])))

@@ -36,3 +36,22 @@ def relief_flow(p, p_crack, conductance):
 def cavitation_rate(p, rate, p_vapor):
     """dp/dt with the pressure floored at the vapour pressure: below it the chamber fills with vapour."""
     return max(rate, 0.0) if p <= p_vapor else rate
+
+
+def effective_bulk_modulus_slope(p, e_fluid, air_fraction, p_atm, kappa, e_line):
+    """dE_eff/dp of effective_bulk_modulus: -E_eff^2 d(1/E_eff)/dp, with dx/dp = x (1 - x)(1/E - 1/(kappa p))
+    for the air fraction x(p); 0 without air (and below the vacuum floor of the air law)."""
+    if air_fraction <= 0.0 or p < 1e-3 * p_atm:
+        return 0.0
+    e = effective_bulk_modulus(p, e_fluid, air_fraction, p_atm, kappa, e_line)
+    air = air_fraction * (p_atm / p) ** (1.0 / kappa)
+    oil = (1.0 - air_fraction) * math.exp(-(p - p_atm) / e_fluid)
+    x = air / (air + oil)
+    g = 1.0 / e_fluid - 1.0 / (kappa * p)
+    d_inv = -x * (1.0 - x) * g * g - x / (kappa * p * p)
+    return -e * e * d_inv
+
+
+def relief_slope(p, p_crack, conductance):
+    """d(relief_flow)/dp: G above the cracking pressure, 0 below it or without a relief valve."""
+    return conductance if p_crack > 0.0 and p > p_crack else 0.0

@@ -135,3 +135,118 @@ def locked_chamber_energy(p, vol, e):
     the fluid gives to the piston, so kinetic energy plus this sum is constant once the valves close.
     """
     return -(p + e) * vol
+
+
+# ---------------------------------------------------------------- exact step with held inputs
+#
+# Over one communication step the cylinder holds s and s', so each chamber obeys the scalar autonomous
+# ODE dp/dt = rate (k sign(x) sqrt|x| + w), x = p_src - p (eqs. 4-5). With sigma = sign(x), y = sqrt|x|
+# and w' = sigma w it becomes dy/dt = -rate (k y + w') / (2 y) on each side of x = 0: separable. With the
+# flow variable z = k y + w' (> 0: y falls, < 0: y rises; z moves monotonically towards 0 and keeps its
+# sign) and v = ln(z / z0), the time taken is t = -(2 / (rate k)) G(v) with
+#     G(v) = y0 v + (z0 / k)(expm1(v) - v),   G'(v) = y(v) = y0 + (z0 / k) expm1(v) >= 0,
+# so the step is the root of the monotone G(v) + rate k h / 2 = 0, found by Newton's method. It is
+# asymptotically linear where y approaches the equilibrium y* = -w'/k (v -> -inf), so Newton needs a
+# few iterations however stiff the chamber is. Where w' >= 0, y reaches 0 (p reaches p_src) after a
+# finite time t0; the rest of the step continues on the other side (w' < 0 there) or, with w = 0,
+# stays at p_src.
+
+def _log1p_defect(b):
+    """(b - log1p(b)) / b^2 for b > -1, by its series near 0 (no cancellation)."""
+    if abs(b) < 1e-2:
+        return 0.5 + b * (-1.0 / 3.0 + b * (0.25 + b * (-0.2 + b * (1.0 / 6.0 + b * (-1.0 / 7.0 + b / 8.0)))))
+    return (b - math.log1p(b)) / (b * b)
+
+
+def _expm1_defect(v, e):
+    """(expm1(v) - v) / v^2, with e = expm1(v), by its series near 0 (no cancellation)."""
+    if abs(v) < 1e-2:
+        return 0.5 + v * (1.0 / 6.0 + v * (1.0 / 24.0 + v * (1.0 / 120.0 + v * (1.0 / 720.0 + v / 5040.0))))
+    return (e - v) / (v * v)
+
+
+def branch_end_time(y0, rate, k, w):
+    """t0 = (2 / rate) int_0^y0 y / (k y + w) dy, the time dy/dt = -rate (k y + w)/(2 y) takes from y0 to 0
+    (w >= 0): 2 y0^2 (b - log1p(b)) / (rate w b^2) = 2 y0 (1 - log1p(b) / b) / (rate k), b = k y0 / w."""
+    b = k * y0 / w if w > 0.0 else math.inf
+    if b < 1e-2:
+        return 2.0 * y0 * y0 * _log1p_defect(b) / (rate * w)
+    return 2.0 * y0 / (rate * k) * (1.0 - math.log1p(b) / b if b < 1e300 else 1.0)
+
+
+def _branch_advance(y0, t, rate, k, w, scale):
+    """(d, count): y(t) - y0 of dy/dt = -rate (k y + w)/(2 y) from y0 >= 0 where y stays positive over t,
+    by Newton's method on G(v) + rate k t / 2 = 0 (see above); `scale` sets the pressure resolution."""
+    z0 = k * y0 + w
+    if z0 == 0.0:  # at the equilibrium
+        return 0.0, 0
+    q = z0 / k
+    c = 0.5 * rate * k * t
+    if q < 0.0:  # y rises to y* = y0 - q (G concave): start from the quadratic model (G's root to 2nd order)
+        root = y0 + math.sqrt(y0 * y0 - 2.0 * q * c)
+        if root == 0.0:  # y0 = 0 and y* so small that q c underflows: at the equilibrium
+            return -q, 0
+        v = -2.0 * c / root
+    else:  # y falls (G convex): Newton from v = 0 approaches the root monotonically from above
+        v = 0.0
+    hi, lo = 0.0, -math.inf
+    if w > 0.0:  # y reaches 0 at v = ln(w / z0); the caller has checked that t ends before
+        lo = -math.log1p(k * y0 / w)
+    tol = 1e-11 * scale
+    for count in range(1, 200):
+        e = math.expm1(v)
+        y = y0 + q * e
+        g = y0 * v + q * v * v * _expm1_defect(v, e) + c
+        if g == 0.0:
+            break
+        if g > 0.0:
+            hi = v
+        else:
+            lo = v
+        new = v - g / y if y > 0.0 else -math.inf
+        if not lo <= new <= hi:  # safeguard: bisect the bracket (or widen it downwards)
+            new = 0.5 * (lo + hi) if lo > -math.inf else 2.0 * hi - 1.0
+        if new == v:  # converged to rounding
+            break
+        dy = q * (e + 1.0) * (new - v)  # y'(v) dv, and the pressure change of the update is |d(y^2)|
+        v = new
+        if 2.0 * (y + abs(dy)) * abs(dy) <= tol:
+            break
+        if lo > -math.inf and hi - lo <= 1e-15 * (1.0 - lo):  # bracket exhausted (lo <= v <= hi <= 0)
+            break
+    return q * math.expm1(v), count
+
+
+def chamber_step_exact(p, h, rate, k, p_src, w, counts=None):
+    """p(h) of dp/dt = rate (k sign(p_src - p) sqrt|p_src - p| + w) with held inputs, exactly (eqs. 4-5).
+
+    rate = E/V > 0, k = mu |u| sqrt(2/rho) >= 0, w = -F1 s' or +F2 s' (m3/s). Solves the separable ODE's
+    implicit time relation (see above) by a safeguarded Newton iteration, crossing p = p_src at most once.
+    `counts`, a list, gets the number of Newton iterations appended.
+    """
+    if k == 0.0 or rate == 0.0 or h == 0.0:  # valve shut: linear
+        return p + h * rate * w
+    x = p_src - p
+    if x > 0.0:
+        sigma = 1.0
+    elif x < 0.0:
+        sigma = -1.0
+    elif w == 0.0:  # at the source pressure with no rod flow: at rest
+        return p
+    else:  # at x = 0, dx/dt = -rate w picks the side
+        sigma = -1.0 if w > 0.0 else 1.0
+    y0 = math.sqrt(abs(x))
+    wb = sigma * w
+    scale = abs(p_src) + abs(x)
+    t = h
+    if wb >= 0.0:  # y falls to 0 in a finite time
+        t0 = branch_end_time(y0, rate, k, wb)
+        if t >= t0:
+            if wb == 0.0:
+                return p_src  # x = 0 is an equilibrium when w = 0
+            t -= t0
+            sigma, y0, wb, p = -sigma, 0.0, -wb, p_src
+    d, count = _branch_advance(y0, t, rate, k, wb, scale)
+    if counts is not None:
+        counts.append(count)
+    return p - sigma * d * (2.0 * y0 + d)

@@ -119,3 +119,19 @@ def generalized_force_moment(q, n, a, L, b, c=IDENTITY):
     r = sub(b, w)
     return n * cross(w, b)[2] / norm(r)
 
+
+
+def cylinder_kinematics_second(q, a, L, b, d, c=IDENTITY):
+    """(s_k, s'_k, s''_k) of eq. 6 at once: T_k(q) w = R_z(q)^T (C_k^T w) and its q-derivatives in closed form."""
+    w = sub(a, L)
+    v0, v1, v2 = (c[0][i] * w[0] + c[1][i] * w[1] + c[2][i] * w[2] for i in range(3))  # C_k^T w
+    cq, sq = math.cos(q), math.sin(q)
+    r = (b[0] - (cq * v0 + sq * v1), b[1] - (cq * v1 - sq * v0), b[2] - v2)
+    r1 = (cq * v1 - sq * v0, -(cq * v0 + sq * v1), 0.0)  # T' w = -dr/dq
+    r2 = (-(cq * v0 + sq * v1), sq * v0 - cq * v1, 0.0)  # T'' w = -d2r/dq2
+    length = norm(r)
+    if not length > MIN_HINGE_DISTANCE:
+        raise ValueError(f"cylinder hinges coincide: |r_k| < {MIN_HINGE_DISTANCE:g} m")
+    rr1 = -dot(r, r1)
+    return (length - d, rr1 / length,
+            (dot(r1, r1) - dot(r, r2)) / length - rr1 * rr1 / (length * length * length))

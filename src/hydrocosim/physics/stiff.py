@@ -41,44 +41,98 @@ def jacobian(f, t, y, fy, scale):
 def rosenbrock23_step(f, t, y, h, jac, ft):
     """One step of the L-stable Rosenbrock W-method of Shampine and Reichelt (MATLAB's ode23s): second
     order, with a third-order error estimate; returns (y_new, error estimate)."""
-    n, d = len(y), _D
-    w = [[(1.0 if i == j else 0.0) - h * d * jac[i][j] for j in range(n)] for i in range(n)]
-    f0 = f(t, y)
-    k1 = solve_dense(w, [f0[i] + h * d * ft[i] for i in range(n)])
-    f1 = f(t + 0.5 * h, [y[i] + 0.5 * h * k1[i] for i in range(n)])
-    k2 = solve_dense(w, [f1[i] - k1[i] for i in range(n)])
-    k2 = [k2[i] + k1[i] for i in range(n)]
-    y_new = [y[i] + h * k2[i] for i in range(n)]
-    f2 = f(t + h, y_new)
-    k3 = solve_dense(w, [f2[i] - _E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + h * d * ft[i] for i in range(n)])
-    return y_new, [h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]) for i in range(n)]
+    return rosenbrock23_fsal_step(f, t, y, h, jac, ft, f(t, y))[:2]
 
 
 def integrate_stiff(f, y, h, atol, scale, substep=None, project=None, max_steps=200000):
     """Advance y' = f(t, y) over t in [0, h] by the adaptive Rosenbrock method above (per state tolerance
     atol[i]); `project` maps each accepted state onto its admissible set. The Jacobian is formed at the
-    start and again after a rejected substep (a W-method keeps its order with an outdated one).
+    start and again after a rejected substep (a W-method keeps its order with an outdated one), here by
+    forward differences (increments relative to `scale`); integrate_stiff_fsal takes an analytic one.
     Returns (y, last substep)."""
+    def linearization(t, y, fy):
+        dt_t = 1e-7 * h
+        return jacobian(f, t, y, fy, scale), [(a - b) / dt_t for a, b in zip(f(t + dt_t, y), fy)]
+    y, dt, _ = integrate_stiff_fsal(f, y, h, atol, linearization, substep, project, max_steps)
+    return y, dt
+
+
+def lu_factor(a):
+    """(lu, pivots) of a small dense matrix by Gaussian elimination with partial pivoting."""
+    n = len(a)
+    m = [list(row) for row in a]
+    piv = list(range(n))
+    for col in range(n):
+        r = max(range(col, n), key=lambda i: abs(m[i][col]))
+        if m[r][col] == 0.0:
+            raise ArithmeticError("singular iteration matrix")
+        if r != col:
+            m[col], m[r] = m[r], m[col]
+            piv[col], piv[r] = piv[r], piv[col]
+        for i in range(col + 1, n):
+            f = m[i][col] / m[col][col]
+            m[i][col] = f
+            if f:
+                for c in range(col + 1, n):
+                    m[i][c] -= f * m[col][c]
+    return m, piv
+
+
+def lu_solve(lu, piv, b):
+    """x with a x = b from lu_factor(a)."""
+    n = len(b)
+    x = [b[p] for p in piv]
+    for i in range(1, n):
+        x[i] -= sum(lu[i][c] * x[c] for c in range(i))
+    for i in reversed(range(n)):
+        x[i] = (x[i] - sum(lu[i][c] * x[c] for c in range(i + 1, n))) / lu[i][i]
+    return x
+
+
+def rosenbrock23_fsal_step(f, t, y, h, jac, ft, f0):
+    """rosenbrock23_step with f0 = f(t, y) given: (y_new, error estimate, f(t + h, y_new)); the last is the
+    next step's f0 (first same as last), so a step costs two evaluations of f and one factorization."""
+    n, d = len(y), _D
+    hd = h * d
+    lu, piv = lu_factor([[(1.0 if i == j else 0.0) - hd * jac[i][j] for j in range(n)] for i in range(n)])
+    k1 = lu_solve(lu, piv, [f0[i] + hd * ft[i] for i in range(n)])
+    f1 = f(t + 0.5 * h, [y[i] + 0.5 * h * k1[i] for i in range(n)])
+    k2 = lu_solve(lu, piv, [f1[i] - k1[i] for i in range(n)])
+    k2 = [k2[i] + k1[i] for i in range(n)]
+    y_new = [y[i] + h * k2[i] for i in range(n)]
+    f2 = f(t + h, y_new)
+    k3 = lu_solve(lu, piv, [f2[i] - _E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + hd * ft[i] for i in range(n)])
+    return y_new, [h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]) for i in range(n)], f2
+
+
+def integrate_stiff_fsal(f, y, h, atol, linearization, substep=None, project=None, max_steps=200000):
+    """integrate_stiff with a given linearization(t, y, f(t, y)) -> (df/dy, df/dt) (analytic, say), and f
+    evaluated only where the method needs it: the last stage f(t + h, y_new) of an accepted step is the
+    next one's first (re-evaluated only where `project` moved the state). Same method, step-size control
+    and Jacobian updates (at the start and after a rejected step). Returns (y, last substep, steps)."""
     t, dt, count = 0.0, (h if substep is None else min(substep, h)), 0
-    jac = None
+    fy = f(t, y)
+    jac = ft = None
+    n = len(y)
     while h - t > 1e-15 * h:
         dt = min(dt, h - t)
-        fy = f(t, y)
         if jac is None:
-            jac = jacobian(f, t, y, fy, scale)
-            dt_t = 1e-7 * h
-            ft = [(a - b) / dt_t for a, b in zip(f(t + dt_t, y), fy)]
-        y_new, err = rosenbrock23_step(f, t, y, dt, jac, ft)
-        e = max(abs(err[i]) / atol[i] for i in range(len(y)))
+            jac, ft = linearization(t, y, fy)
+        y_new, err, f_new = rosenbrock23_fsal_step(f, t, y, dt, jac, ft, fy)
+        e = max(abs(err[i]) / atol[i] for i in range(n))
         if not math.isfinite(e):
             e = 1e10
         if e <= 1.0:
             t += dt
-            y = project(y_new) if project else y_new
             count += 1
+            if project:
+                projected = project(y_new)
+                if projected != y_new:
+                    y_new, f_new = projected, f(t, projected)
+            y, fy = y_new, f_new
         else:
             jac = None
         dt *= min(4.0, max(0.2, 0.9 * e ** (-1.0 / 3.0))) if e > 0.0 else 4.0
         if count > max_steps or dt < 1e-14 * h:
             raise ArithmeticError("stiff chamber integration did not converge")
-    return y, dt
+    return y, dt, count

@@ -58,3 +58,29 @@ def spool_response(x, xd, u, t, order, tau, omega, zeta):
     y_new = e * (ch * y + sh * (-s * y + yd))
     yd_new = e * (ch * yd + sh * (-omega * omega * y + (-2.0 * zeta * omega - s) * yd))
     return u + complex(y_new).real, complex(yd_new).real
+
+
+def regularized_orifice_slope(coefficient, p_up, p_down, p_transition):
+    """dq/d(p_up) of regularized_orifice_flow: c (dp^2/2 + p_tr^2) / (dp^2 + p_tr^2)^(5/4), p_tr > 0."""
+    dp = p_up - p_down
+    r2 = dp * dp + p_transition * p_transition
+    return coefficient * (0.5 * dp * dp + p_transition * p_transition) / (r2 * math.sqrt(math.sqrt(r2)))
+
+
+def regularized_orifice_transition_slope(coefficient, p_up, p_down, p_transition):
+    """dq/d(p_tr) of regularized_orifice_flow: -c dp p_tr / (2 (dp^2 + p_tr^2)^(5/4))."""
+    dp = p_up - p_down
+    r2 = dp * dp + p_transition * p_transition
+    return -0.5 * coefficient * dp * p_transition / (r2 * math.sqrt(math.sqrt(r2)))
+
+
+def spool_rate(x, xd, u, order, tau):
+    """dx/dt of the spool opening: (u - x)/tau (first order), x' (second order), 0 (instantaneous)."""
+    if order == 1:
+        return (u - x) / tau
+    return xd if order == 2 else 0.0
+
+
+def saturation_slope(x, limit):
+    """d saturate(x, limit)/dx: 1 inside the limits (or without any), 0 beyond them."""
+    return 1.0 if limit <= 0.0 or -limit < x < limit else 0.0
