@@ -1,6 +1,7 @@
 """Cost of one HydraulicCylinder doStep, the old chamber core against the new one, side by side in one process.
 
-    python benchmarks/bench_cylinder.py [--old b0347a8] [--repeat 3] [--steps 4000] [--no-scenarios]
+    python benchmarks/bench_cylinder.py [--old b0347a8] [--repeat 3] [--steps 4000] [--scenario-repeat 2]
+                                        [--no-scenarios]
 
 The cylinder FMU is built from this tree and driven alone through fmpy (hydrocosim.fmi2) on recorded inputs:
 G1 of the seed scenario (paper path: every effect off) and the boom of the excavator dig cycle (general
@@ -12,7 +13,8 @@ fmu_src/hydraulic_cylinder.py) into a temporary package; the FMU runs in this pr
 takes the old methods for the old runs and gets its own back afterwards. Old and new runs alternate and
 the best of --repeat is kept, so both see the same machine load.
 
-Prints a Markdown table: us per doStep (inside the FMU calls: set inputs, doStep, get p1 and p2), the ratio,
+Prints a Markdown table: us per doStep (inside the FMU calls: set inputs, doStep, get p1 and p2), the ratio
+(also of the process's CPU time, less sensitive to other jobs on the machine),
 chamber substeps per doStep (paper path: per chamber; general path: Rosenbrock steps for both chambers),
 right-hand sides per doStep (general path), and the largest pressure difference between the two cores.
 Then, unless --no-scenarios, the wall time of the excavator and the crane scenario with either core.
@@ -141,13 +143,13 @@ def drive(archive, inst, inputs, h, steps):
         s.set_real(vin, [q[0], qd[0], u[0]])
         s.exit_initialization()
         out = np.empty((steps, 2))
-        t0 = s.fmu_time
+        t0, cpu0 = s.fmu_time, time.process_time()
         for i in range(steps):
             # Gauss-Seidel as in the scenarios: the joint at the step start, the command already stepped
             s.set_real(vin, [q[i], qd[i], u[i + 1]])
             s.do_step(i * h, h)
             out[i] = s.get_real(vout)
-        return out, s.fmu_time - t0
+        return out, s.fmu_time - t0, time.process_time() - cpu0
     finally:
         s.free()
 
@@ -159,6 +161,7 @@ def main():
     parser.add_argument("--steps", type=int, default=4000, help="doSteps per run (at most the recording's)")
     parser.add_argument("--fmu-dir", default=None, help="where to build the FMUs (default: a temporary folder)")
     parser.add_argument("--no-scenarios", action="store_true", help="skip the excavator and crane wall times")
+    parser.add_argument("--scenario-repeat", type=int, default=2, help="runs of each scenario with either core")
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_cylinder_"))
     fmu_dir = Path(args.fmu_dir) if args.fmu_dir else tmp / "fmus"
@@ -173,12 +176,12 @@ def main():
         for (label, _, inst_name, _, _), (sc, inputs, _) in zip(CASES, recorded):
             inst, h = sc.instances[inst_name], sc.settings.step
             steps = min(args.steps, len(inputs[0]) - 1)
-            best, out = {"old": np.inf, "new": np.inf}, {}
+            best, cpu, out = {"old": np.inf, "new": np.inf}, {"old": np.inf, "new": np.inf}, {}
             for _ in range(args.repeat):
                 for which in ("old", "new"):
                     core.use(which)
-                    out[which], spent = drive(archive, inst, inputs, h, steps)
-                    best[which] = min(best[which], spent)
+                    out[which], spent, used = drive(archive, inst, inputs, h, steps)
+                    best[which], cpu[which] = min(best[which], spent), min(cpu[which], used)
             core.use("old")  # counting runs: substeps and right-hand sides
             with Counter(old_hyd, "integrate_chamber", lambda r: r[2]) as sub_old, \
                     Counter(old_stiff, "rosenbrock23_step") as ros_old, Counter(old_chambers, "chamber_rates") as f_old:
@@ -197,27 +200,32 @@ def main():
             else:
                 subs = (f"{ros_old.calls / steps:.2f}", f"{ros_new.total / steps:.2f}",
                         f"{f_old.calls / steps:.1f} -> {f_new.calls / steps:.1f}")
-            rows.append((label, 1e6 * best["old"] / steps, 1e6 * best["new"] / steps, subs, dp, steps))
+            rows.append((label, 1e6 * best["old"] / steps, 1e6 * best["new"] / steps, subs, dp, steps,
+                         cpu["old"] / cpu["new"]))
         print(f"HydraulicCylinder alone through fmpy, old core {args.old} vs this tree, best of {args.repeat}\n")
-        print("| case | doSteps | old, us/step | new, us/step | old/new | substeps/step old | substeps/step new "
-              "| RHS/step old -> new | max abs(p_old - p_new), Pa |")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-        for label, old, new, subs, dp, steps in rows:
-            print(f"| {label} | {steps} | {old:.1f} | {new:.1f} | {old / new:.2f} | {subs[0]} | {subs[1]} | {subs[2]} "
-                  f"| {dp:.3g} |")
+        print("| case | doSteps | old, us/step | new, us/step | old/new | old/new, CPU time | substeps/step old "
+              "| substeps/step new | RHS/step old -> new | max abs(p_old - p_new), Pa |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for label, old, new, subs, dp, steps, cpu_ratio in rows:
+            print(f"| {label} | {steps} | {old:.1f} | {new:.1f} | {old / new:.2f} | {cpu_ratio:.2f} | {subs[0]} "
+                  f"| {subs[1]} | {subs[2]} | {dp:.3g} |")
         if not args.no_scenarios:
-            print("\n| scenario | simulated, s | wall old, s | wall new, s | old/new |\n|---|---:|---:|---:|---:|")
+            print(f"\nWhole scenarios (co_simulate, as `hydrocosim run`), best of {args.scenario_repeat}\n")
+            print("| scenario | simulated, s | wall old, s | wall new, s | old/new | old/new, CPU time |\n"
+                  "|---|---:|---:|---:|---:|---:|")
             for name in ("excavator_dig_cycle.toml", "forestry_crane_lift.toml"):
                 sc = load_scenario(ROOT / "scenarios" / name)
-                wall = {}
-                for which in ("old", "new"):
-                    core.use(which)
-                    t0 = time.perf_counter()
-                    co_simulate(sc, fmu_dir=fmu_dir)
-                    wall[which] = time.perf_counter() - t0
+                wall, cpu = {"old": np.inf, "new": np.inf}, {"old": np.inf, "new": np.inf}
+                for _ in range(args.scenario_repeat):
+                    for which in ("old", "new"):
+                        core.use(which)
+                        t0, cpu0 = time.perf_counter(), time.process_time()
+                        co_simulate(sc, fmu_dir=fmu_dir)
+                        wall[which] = min(wall[which], time.perf_counter() - t0)
+                        cpu[which] = min(cpu[which], time.process_time() - cpu0)
                 core.use("new")
                 print(f"| {name} | {sc.settings.stop_time:g} | {wall['old']:.1f} | {wall['new']:.1f} | "
-                      f"{wall['old'] / wall['new']:.2f} |")
+                      f"{wall['old'] / wall['new']:.2f} | {cpu['old'] / cpu['new']:.2f} |")
         core.use("new")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -54,11 +54,11 @@ CASES = [
 
 @pytest.mark.parametrize("label, p0, h, rate, k, p_src, w", CASES, ids=[c[0] for c in CASES])
 def test_exact_step_against_radau(label, p0, h, rate, k, p_src, w):
-    """Measured: within 2e-5 Pa of Radau at rtol 1e-12 (Radau's own error at these pressures); the old
-    TR-BDF2 core at the FMU's default tolerance (1.5e-4 Pa per substep) is off by up to ~1e-2 Pa here."""
+    """Measured: within 7e-7 Pa of Radau at rtol 1e-12 over these cases; the old TR-BDF2 core at the FMU's
+    default tolerance (1.5e-4 Pa per substep) is off by up to 3.3e-2 Pa here, so 1e-4 Pa tells them apart."""
     ref = radau(p0, h, rate, k, p_src, w)
     p = hy.chamber_step_exact(p0, h, rate, k, p_src, w)
-    assert abs(p - ref) <= 1e-3 + 1e-10 * abs(ref), (p, ref)
+    assert abs(p - ref) <= 1e-4, (p, ref)
     if k == 0.0:
         assert p == pytest.approx(p0 + h * rate * w, rel=1e-15)
 
@@ -116,11 +116,11 @@ def test_exact_step_is_a_flow_and_monotone():
                                      p_src, w)
         scale = abs(p_src) + abs(p0) + abs(h * rate * w)
         worst = max(worst, abs(full - half) / scale)
-        assert abs(full - half) <= 1e-9 * scale, (p0, h, rate, k, p_src, w, full, half)
+        assert abs(full - half) <= 1e-12 * scale, (p0, h, rate, k, p_src, w, full, half)
         other = hy.chamber_step_exact(p0 + 1e-3 * p_src, h, rate, k, p_src, w)
         assert other >= full - 1e-12 * scale
-    assert worst < 1e-9
-    assert max(iterations) <= 12 and np.mean(iterations) < 5.0  # measured: mean 3.4, max 9
+    assert worst < 1e-12  # measured: 1.4e-14
+    assert max(iterations) <= 16 and np.mean(iterations) < 4.5  # measured: mean 3.0, max 10
 
 
 # ------------------------------------------------------------------ the seed's substeps, old core vs new
@@ -202,7 +202,8 @@ def states(rng, par, n):
 @pytest.mark.parametrize("label, par", list(variants()), ids=[v[0] for v in variants()])
 def test_analytic_jacobian_against_finite_differences(label, par):
     """d(dp_i/dt)/dp_j and the rate's time derivative through the spool against central differences of
-    chamber_rates (relative increments 1e-6; their truncation error is below 1e-7 of the entry here)."""
+    chamber_rates (relative increments 1e-6): within 1e-5 of the entry (measured: at most 4.2e-7, the
+    differences' own truncation and rounding); a wrong term of any effect would be off by O(1)."""
     rng = random.Random(hash(label) % 1000)
     seen = set()
     for p, s, sd, spool, u in states(rng, par, 60):
