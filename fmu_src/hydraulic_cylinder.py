@@ -15,13 +15,18 @@ from hydrocosim_fmu_core.physics import chambers, fluid, rod, stiff
 from hydrocosim_fmu_core.physics import hydraulics as hyd
 from hydrocosim_fmu_core.physics import kinematics as kin
 
+# the valve's flows and the interface Jacobian; the rest, what a joint needs of its cylinder, is "force"
+FLOW = ("Q_leak", "Q_relief1", "Q_relief2", "Qv1", "Qv2", "u_spool", "dQ_dq", "dQ_dqd", "dQ_dt")
+OUTPUT_GROUPS = {var.name: "flow" if var.name in FLOW else "force" for var in MODELS["HydraulicCylinder"].declare()
+                 if var.causality == "output"}
+
 
 class HydraulicCylinder(Slave):
     author = "hydrocosim"
     description = ("Valve-controlled hydraulic cylinder driving a revolute joint: chamber flow balance "
                    "(eqs. 4-5) and generalized force Q = N s' (eqs. 2, 3, 6), Bagautdinov et al. 2014")
     spec = MODELS["HydraulicCylinder"]
-    p1 = p2 = predicted = None  # the state, until initial_state
+    p1 = p2 = predicted = at = None  # the state, until initial_state; at: (s, s', s'', dN/ds, dN/dsd) of the outputs
     spool, substeps, last_step = (), (None, None), 0.0
     state_attributes = ("time", "initialized", "p1", "p2", "spool", "substeps", "last_step", "predicted", "written",
                         "problems")
@@ -64,7 +69,23 @@ class HydraulicCylinder(Slave):
             self.kin_memo = (q, kin.cylinder_kinematics_second(q, a, L, b, d, c))
         return self.kin_memo[1] if second else self.kin_memo[1][:2]
 
+    output_groups = OUTPUT_GROUPS
+
     def compute_outputs(self):
+        self.compute_group("force")
+        self.compute_group("flow")
+
+    def compute_group(self, group):
+        if group == "force":
+            self.force_outputs()
+            return
+        if "force" not in self.fresh:
+            self.force_outputs()
+            self.fresh.append("force")
+        self.flow_outputs()
+
+    def force_outputs(self):
+        """The rod's position and force, the chamber pressures and volumes (eqs. 2, 3, 6)."""
         v = self.v
         try:
             s, sp, spp = self.kinematics(second=True)
@@ -79,24 +100,29 @@ class HydraulicCylinder(Slave):
         v["N"] = kin.rod_force(p1, p2, v["F1"], v["F2"]) + n_stop - n_fric if self.rod_effects else \
             kin.rod_force(p1, p2, v["F1"], v["F2"])
         v["Q"] = kin.generalized_force(v["N"], sp)
+        v["vol1"], v["vol2"] = self.volumes(s)
+        self.at = (s, sp, spp, k_rod, c_rod)
+
+    def flow_outputs(self):
+        """The valve's flows and the interface Jacobian across a step (eqs. 4-5)."""
+        v = self.v
+        s, sp, spp, k_rod, c_rod = self.at
+        p1, p2, vols = v["p1"], v["p2"], (v["vol1"], v["vol2"])
         if self.general:
             y = [p1, p2]
             f = chambers.flows(y, self.spool, v["u"], self.par)
-            vols = chambers.volumes(s, self.par)
             v["Qv1"], v["Qv2"], v["u_spool"] = f["Qv1"], f["Qv2"], f["x"]
             v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = f["Q_leak"], f["Q_relief1"], f["Q_relief2"]
             net = (f["Qv1"] + f["leak1"] - f["Q_relief1"], f["Qv2"] + f["leak2"] - f["Q_relief2"])
             moduli = [fluid_modulus(p, self.par) for p in (p1, p2)]
             conductances = chambers.net_inflow_conductances(y, self.spool, v["u"], self.par)
         else:
-            vols = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
             v["Qv1"], v["Qv2"] = hyd.valve_flows(v["u"], p1, p2, v["p_supply"], v["p_tank"], v["mu"], v["rho"])
             v["u_spool"], v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = v["u"], 0.0, 0.0, 0.0
             net = (v["Qv1"], v["Qv2"])
             moduli = (v["E"], v["E"])
             conductances = [hyd.orifice_conductance(abs(v["u"]), src, p, v["mu"], v["rho"]) for p, src in
                             zip((p1, p2), hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"]))]
-        v["vol1"], v["vol2"] = vols
         # across a step each chamber is a spring E F^2 s'^2 / V relaxing through its valve (Maxwell)
         springs, damp, rate_q = [], 0.0, 0.0
         if min(vols) > 0.0:
@@ -128,11 +154,14 @@ class HydraulicCylinder(Slave):
     def advance(self, current_time, step_size):
         v = self.v
         q, qd = self.joint()
-        cause = self.configuration_problem()
+        try:
+            s, sp = self.kinematics()
+        except ValueError as error:
+            return f"{error} at q = {q:.6g} rad"
+        vol1, vol2 = self.volumes(s)
+        cause = cylinder.volume_problem(vol1, vol2, s, q)
         if cause:
             return cause
-        s, sp = self.kinematics()
-        vol1, vol2 = self.volumes(s)
         self.p1, self.p2 = self.pressures(s)
         self.predicted = None
         try:

@@ -19,6 +19,7 @@ from hydrocosim_fmu_core.models import TABLE_SIZE, UNITS
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
               "output": Fmi2Causality.output}
 _ZERO = {Real: 0.0, Integer: 0, Boolean: False, String: ""}
+_CAST = {Real: float, Integer: int, Boolean: bool, String: str}  # as pythonfmu's own get_* convert
 
 
 def instantiate(model_class, kwargs):
@@ -37,6 +38,8 @@ class Slave(Fmi2Slave):
     C layer (fmi2_functions.c) returns fmi2Error for it (pythonfmu alone would end the instance)."""
     spec = None  # the model's ModelSpec
     state_attributes = ("time", "initialized", "problems")  # what fmi2GetFMUstate saves beside the values
+    output_groups = {}  # output name -> its group, computed together when one of them is read (default: all)
+    fresh = ()  # the groups computed since the inputs or the state last changed
     terminated = False
     problems = ()  # the parameters' inconsistencies, found at fmi2ExitInitializationMode
     # what a host runs with nothing set: the paper's example, 4 s at 1 ms
@@ -44,6 +47,7 @@ class Slave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self._checked = {}  # (kind, setting, value references) -> their getters or setters, checked
         size = getattr(self, self.spec.size_attribute) if self.spec.size_attribute else None
         self.declare(self.spec.variables(size))
         self.time = 0.0
@@ -58,6 +62,13 @@ class Slave(Fmi2Slave):
 
     def compute_outputs(self):
         """Every output from the inputs and the state."""
+
+    def compute_group(self, group):
+        """The outputs of one group (output_groups); by default there is one, all of them."""
+        self.compute_outputs()
+
+    def snapshot(self):
+        """When the outputs are due again (an input or the state changed): what they are computed at."""
 
     def advance(self, current_time, step_size):
         """The state over one communication step; returns None, or the cause if it cannot be taken (then the
@@ -116,7 +127,7 @@ class Slave(Fmi2Slave):
     # -- variables -------------------------------------------------------------------------------------
     def declare(self, variables):
         """Register the variables with pythonfmu; their values live in self.v by name."""
-        self.v = {var.name: var.start for var in variables}
+        self.v = {var.name: float(var.start) if var.type == "Real" else var.start for var in variables}
         self.specs = variables
         self.dirty = True
         self.initialized = False
@@ -148,15 +159,26 @@ class Slave(Fmi2Slave):
         return set_value
 
     def _output_getter(self, name):
+        group = self.output_groups.get(name, "all")
+
         def get_value():
-            # with a non-finite input the outputs keep their last values (never NaN); doStep refuses
-            if self.dirty and self.nonfinite_inputs() is None:
-                if not self.initialized:  # initialization mode: the state follows the parameters
-                    self.initial_state()
-                self.compute_outputs()
-                self.dirty = False
+            if self.dirty or group not in self.fresh:
+                self._refresh(group)
             return self.v[name]
         return get_value
+
+    def _refresh(self, group):
+        """The outputs of the group brought up to date; with a non-finite input they keep their last values
+        (never NaN; doStep refuses)."""
+        if self.dirty and self.nonfinite_inputs() is None:
+            if not self.initialized:  # initialization mode: the state follows the parameters
+                self.initial_state()
+            self.snapshot()
+            self.fresh = []
+            self.dirty = False
+        if group not in self.fresh and not self.dirty:
+            self.compute_group(group)
+            self.fresh.append(group)
 
     def vector(self, prefix, n=3):
         """(x[1], ..., x[n]) for prefix "x", or (x[k,1], ..., x[k,n]) for prefix "x[k,"."""
@@ -213,43 +235,58 @@ class Slave(Fmi2Slave):
                 return f"value reference {vr} ({var.name}) is an output and cannot be set"
         return None
 
-    def _get(self, vrs, kind, get):
-        refusal = self._refusal(vrs, kind, setting=False)
-        if refusal:
-            self.fail(self.time, refusal)
-            return [_ZERO[kind]] * len(vrs)
-        return get(self, vrs)
+    def _accessors(self, vrs, kind, setting):
+        """The getters (or setters) of a value-reference list, checked once and kept; None if refused."""
+        key = (kind, setting, tuple(vrs))
+        found = self._checked.get(key)
+        if found is None:
+            refusal = self._refusal(vrs, kind, setting)
+            if refusal:
+                self.fail(self.time, f"{refusal}; nothing set" if setting else refusal)
+                return None
+            if len(self._checked) > 256:  # a host asking for ever new lists: keep it bounded
+                self._checked.clear()
+            found = self._checked[key] = [self.vars[vr].setter if setting else self.vars[vr].getter for vr in vrs]
+        return found
 
-    def _set(self, vrs, values, kind, set_values):
-        refusal = self._refusal(vrs, kind, setting=True)
-        if refusal:
-            self.fail(self.time, f"{refusal}; nothing set")
-        else:
-            set_values(self, vrs, values)
+    def _get(self, vrs, kind):
+        getters = self._accessors(vrs, kind, False)
+        if getters is None:
+            return [_ZERO[kind]] * len(vrs)
+        if kind is Real:  # every Real value is a float (declare, setters, the models' own arithmetic)
+            return [getter() for getter in getters]
+        cast = _CAST[kind]
+        return [cast(getter()) for getter in getters]
+
+    def _set(self, vrs, values, kind):
+        setters = self._accessors(vrs, kind, True)
+        if setters is not None:
+            for setter, value in zip(setters, values):
+                setter(value)
 
     def get_real(self, vrs):
-        return self._get(vrs, Real, Fmi2Slave.get_real)
+        return self._get(vrs, Real)
 
     def get_integer(self, vrs):
-        return self._get(vrs, Integer, Fmi2Slave.get_integer)
+        return self._get(vrs, Integer)
 
     def get_boolean(self, vrs):
-        return self._get(vrs, Boolean, Fmi2Slave.get_boolean)
+        return self._get(vrs, Boolean)
 
     def get_string(self, vrs):
-        return self._get(vrs, String, Fmi2Slave.get_string)
+        return self._get(vrs, String)
 
     def set_real(self, vrs, values):
-        self._set(vrs, values, Real, Fmi2Slave.set_real)
+        self._set(vrs, values, Real)
 
     def set_integer(self, vrs, values):
-        self._set(vrs, values, Integer, Fmi2Slave.set_integer)
+        self._set(vrs, values, Integer)
 
     def set_boolean(self, vrs, values):
-        self._set(vrs, values, Boolean, Fmi2Slave.set_boolean)
+        self._set(vrs, values, Boolean)
 
     def set_string(self, vrs, values):
-        self._set(vrs, values, String, Fmi2Slave.set_string)
+        self._set(vrs, values, String)
 
     # -- modelDescription.xml --------------------------------------------------------------------------
     def to_xml(self, model_options=None):

@@ -59,7 +59,7 @@ class Mechanism(Slave):
         self.names = {prefix: [f"{prefix}[{k}]" for k in range(1, n + 1)]
                       for prefix in ("q", "qd", "qdd", "qdd_free", "Minv", "Q", "K", "D", "dQdt")}
         self.names.update({prefix: [f"{prefix}[{j}]" for j in (1, 2, 3)] for prefix in ("p_tip", "rpy_tip")})
-        self.groups = output_groups(n)
+        self.output_groups = output_groups(n)
         super().__init__(**kwargs)
 
     def derive(self):
@@ -100,23 +100,9 @@ class Mechanism(Slave):
                 memo[key] = terms
         return terms
 
-    def _output_getter(self, name):
-        group = self.groups.get(name)
-        if group is None:
-            return super()._output_getter(name)
-
-        def get_value():
-            # with a non-finite input the outputs keep their last values (never NaN); doStep refuses
-            if self.dirty and self.nonfinite_inputs() is None:
-                if not self.initialized:  # initialization mode: the state follows the parameters
-                    self.initial_state()
-                self.at, self.fresh = [list(self.y), self.torques()], []
-                self.dirty = False
-            if group not in self.fresh and self.at is not None and self.links is not None:
-                self.compute_group(group)
-                self.fresh.append(group)
-            return self.v[name]
-        return get_value
+    def snapshot(self):
+        """The state and torques the outputs are computed at (kept: a non-finite input leaves them)."""
+        self.at = [list(self.y), self.torques()]
 
     def compute_group(self, group):
         """The outputs of one group at the state and torques self.at."""

@@ -1,5 +1,7 @@
 """Observers: what the execution tells at each communication point and each accepted step, and what they
 keep: the recorded variables, the energy at the power bonds, progress."""
+import math
+
 import numpy as np
 
 from .topology import power_bonds
@@ -100,34 +102,35 @@ class DivergenceMonitor(Observer):
 
     def __init__(self, scenario):
         self.connections = scenario.connections
-        self.watched = [e for e, _ in power_bonds(scenario)]
-        self.same_unit = np.ones((len(self.watched), len(self.watched)), dtype=bool)  # all N.m
-        self.peak, self.growth = None, []  # the largest |value| so far; per step (factor, connection)
+        self.watched = [e for e, _ in power_bonds(scenario)]  # all in N.m
+        self.peak, self.growth = [], []  # the largest |value| so far; per step (factor, connection)
 
     def started(self, system, t):
-        self.peak = np.abs(system.history.latest[self.watched])
+        self.peak = [abs(float(system.history.latest[i])) for i in self.watched]
 
     def accepted(self, system, t):
         if not self.watched:
             return
-        values = np.abs(system.history.latest[self.watched])
-        scale = self.NOISE * np.max(np.where(self.same_unit, np.maximum(self.peak, values), 0.0), axis=1)
-        before = np.maximum(self.peak, scale)
-        seen = before > 0
-        ratio = np.where(seen, values / np.where(seen, before, 1.0), 0.0)
-        i = self.watched[int(np.argmax(ratio))]
-        self.growth = (self.growth + [(float(np.max(ratio)), i)])[-10:]
-        self.peak = np.maximum(self.peak, values)
+        latest = system.history.latest
+        values = [abs(float(latest[i])) for i in self.watched]
+        floor = self.NOISE * max(max(self.peak), max(values))
+        worst, which = 0.0, self.watched[0]
+        for k, (value, peak) in enumerate(zip(values, self.peak)):
+            before = max(peak, floor)
+            if before > 0.0 and value / before > worst:
+                worst, which = value / before, self.watched[k]
+            self.peak[k] = max(peak, value)
+        self.growth = (self.growth + [(worst, which)])[-10:]
         last = self.growth[-self.RUN:]
-        factor = float(np.prod([g for g, _ in last]))
+        factor = math.prod(g for g, _ in last)
         if len(last) == self.RUN and all(g >= self.STEP for g, _ in last) and factor >= self.FACTOR:
             i = last[-1][1]
             raise Diverged(f"the coupling diverges at t = {t:.9g} s: {self.connections[i]} grew {factor:.3g} times "
-                           f"over the last {self.RUN} steps, to {system.history.latest[i]:.4g}; {ADVICE}")
+                           f"over the last {self.RUN} steps, to {latest[i]:.4g}; {ADVICE}")
 
     def diagnosis(self):
         """After a failed step: what the recent growth says (a sentence to append, or "")."""
-        factor = float(np.prod([max(g, 1.0) for g, _ in self.growth])) if self.growth else 1.0
+        factor = math.prod(max(g, 1.0) for g, _ in self.growth)
         if factor < 10.0:
             return ""
         c = self.connections[max(self.growth)[1]]

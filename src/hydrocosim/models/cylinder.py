@@ -205,6 +205,14 @@ def volumes(p, s, general):
     return chambers.volumes(s, p) if general else hyd.chamber_volumes(s, p["V1"], p["V2"], p["F1"], p["F2"])
 
 
+def volume_problem(vol1, vol2, s, q):
+    """Why the chamber volumes at rod displacement s (joint angle q) are no configuration, or None."""
+    if vol1 > 0.0 and vol2 > 0.0:
+        return None
+    return (f"chamber volume is not positive (V1 + F1 s = {vol1:.6g} m3, V2 - F2 s = {vol2:.6g} m3 at s = {s:.6g} m, "
+            f"q = {q:.6g} rad)")
+
+
 def configuration_problem(p, q, initial=False):
     """(parameter or None, cause) if the cylinder has no valid configuration at joint angle q (coinciding
     hinges, a chamber volume that is not positive; at the start also a stroke that does not contain it), else None."""
@@ -213,10 +221,9 @@ def configuration_problem(p, q, initial=False):
         s, _ = kin.cylinder_kinematics(q, a, L, b, d, c)
     except ValueError as error:
         return None, f"{error} at q = {q:.6g} rad"
-    vol1, vol2 = volumes(p, s, effects(p)[1])
-    if vol1 <= 0.0 or vol2 <= 0.0:
-        return None, (f"chamber volume is not positive (V1 + F1 s = {vol1:.6g} m3, V2 - F2 s = {vol2:.6g} m3 at "
-                      f"s = {s:.6g} m, q = {q:.6g} rad)")
+    cause = volume_problem(*volumes(p, s, effects(p)[1]), s, q)
+    if cause:
+        return None, cause
     if initial and p["end_stops"] and not p["s_min"] <= s <= p["s_max"]:
         name = "s_max" if s > p["s_max"] else "s_min"
         return name, (f"the stroke [s_min, s_max] = [{p['s_min']:.4g}, {p['s_max']:.4g}] m must contain the initial "
