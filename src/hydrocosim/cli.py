@@ -66,6 +66,20 @@ def _run_parser(sub):
     run.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where FMUs are built (default: build/fmus)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--no-plots", action="store_true", help="write results.csv only")
+    run.add_argument("--compare", action="store_true", help="also solve the reference (reference.csv) and compare "
+                                                            "the run with it (compare.csv, compare.png)")
+    run.add_argument("--tolerance", type=_positive, help="with --compare: exit 1 if a variable's error exceeds R "
+                                                         "of its range")
+
+
+def _compare_parser(sub):
+    cmp = sub.add_parser("compare", help="compare two results files: the error of every common variable")
+    cmp.add_argument("results", help="results file (results.csv)")
+    cmp.add_argument("reference", help="the file to compare it with (reference.csv)")
+    cmp.add_argument("--tolerance", type=_positive, help="exit 1 if a variable's max abs error exceeds R of its "
+                                                         "range (max - min)")
+    cmp.add_argument("--out", help="where compare.csv and compare.png go (default: the folder of RESULTS)")
+    cmp.add_argument("--no-plots", action="store_true", help="write compare.csv only")
 
 
 def _parser():
@@ -73,12 +87,14 @@ def _parser():
                                 "as FMI 2.0 co-simulation units")
     sub = p.add_subparsers(dest="command", required=True)
     _run_parser(sub)
+    _compare_parser(sub)
     ref = sub.add_parser("reference", help="solve a scenario as one stiff ODE system (the yardstick)")
     ref.add_argument("scenario", nargs="?", help="scenario TOML file (default: the seed scenario)")
     ref.add_argument("--out", help="output folder (default: results/<scenario name>)")
     ref.add_argument("--stop", type=_positive, help="stop time, s")
     ref.add_argument("--step", type=_positive, help="output interval, s (default: the scenario's step)")
     ref.add_argument("--rtol", type=_positive, help="relative tolerance (default: the scenario's, else 1e-10)")
+    ref.add_argument("--no-progress", action="store_true", help="no progress bar")
     exp = sub.add_parser("export", help="write the scenario for another FMI host: osp, ssp or container")
     exp.add_argument("target", choices=["osp", "ssp", "container"],
                      help="osp: OspSystemStructure.xml + FMUs in --out DIR (libcosim); ssp: an SSP 1.0 archive "
@@ -109,11 +125,11 @@ def _out_dir(args, scenario):
     return Path(args.out) if args.out else Path("results") / scenario.path.stem
 
 
-def _progress(enabled):
+def _progress(enabled, desc="co-simulation"):
     if not enabled:
         return None, lambda: None
     from tqdm import tqdm
-    bar = tqdm(total=100, unit="%", desc="co-simulation", file=sys.stderr, disable=None,
+    bar = tqdm(total=100, unit="%", desc=desc, file=sys.stderr, disable=None,
                bar_format="{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}]")
     last = [0]
 
@@ -155,8 +171,9 @@ def cmd_run(args):
     from .master import co_simulate
     from .plots import scenario_figures
     scenario = _run_scenario(args)
+    _check_compare(args, scenario)
     out = _out_dir(args, scenario)
-    stale = [out / "results.csv", out / "results.partial.csv"]
+    stale = [out / "results.csv", out / "results.partial.csv", out / "compare.csv", out / "compare.png"]
     stale += list(out.glob("fig[34]_*.png")) if out.is_dir() else []
     for path in stale:  # nothing of an earlier run may pass for this run's output
         path.unlink(missing_ok=True)
@@ -181,20 +198,51 @@ def cmd_run(args):
         for fig in scenario_figures(results, scenario, out):
             print(f"wrote {fig}")
     _print_stats(results.stats)
-    return 0
+    return _compare_run(args, scenario, out) if args.compare else 0
+
+
+def _check_compare(args, scenario):
+    """--compare: the scenario must have a monolithic reference, known before anything is simulated."""
+    if args.tolerance is not None and not args.compare:
+        raise InputError("--tolerance: applies to --compare only")
+    if args.compare:
+        from .reference import MonolithicModel
+        MonolithicModel(scenario)
+
+
+def _compare_run(args, scenario, out):
+    """run --compare: the reference of the same scenario beside results.csv, then the comparison."""
+    from .compare import report
+    from .reference import solve_reference
+    update, close = _progress(not args.no_progress, "reference")
+    try:
+        reference = solve_reference(scenario, progress=update)
+    finally:
+        close()
+    print(f"wrote {reference.write_csv(out / 'reference.csv')}")
+    return report(out / "results.csv", out / "reference.csv", out, args.tolerance, plots=not args.no_plots)
 
 
 def cmd_reference(args):
     from .reference import solve_reference
     from .scenario import load_scenario
     scenario = load_scenario(args.scenario or default_scenario(), step=args.step, stop_time=args.stop)
-    results = solve_reference(scenario, rtol=args.rtol)
+    update, close = _progress(not args.no_progress, "reference")
+    try:
+        results = solve_reference(scenario, rtol=args.rtol, progress=update)
+    finally:
+        close()
     out = _out_dir(args, scenario)
     path = results.write_csv(out / "reference.csv")
     s = results.stats
     print(f"wrote {path}")
     print(f"{s['method']} at rtol {s['rtol']:g}: {s['nfev']} right-hand-side evaluations, wall {s['wall_time']:.2f} s")
     return 0
+
+
+def cmd_compare(args):
+    from .compare import report
+    return report(args.results, args.reference, args.out, args.tolerance, plots=not args.no_plots)
 
 
 def cmd_export(args):
@@ -240,7 +288,7 @@ def cmd_build(args):
 def main(argv=None):
     args = _parser().parse_args(argv)
     commands = {"run": cmd_run, "reference": cmd_reference, "export": cmd_export, "build": cmd_build,
-                "sweep": cmd_sweep}
+                "sweep": cmd_sweep, "compare": cmd_compare}
     try:
         return commands[args.command](args)
     except (InputError, SimulationError) as error:

@@ -28,6 +28,16 @@ def spool_at(spool, u, t, par):
     return [x] if n == 1 else [x, xd]
 
 
+def spool_rates(spool, u, par):
+    """d/dt of the spool states under the command u (the differential form of spool_at): [] without dynamics."""
+    n = spool_states(par)
+    if n == 0:
+        return []
+    xd, xdd = valve.spool_rate(spool[0], spool[1] if n == 2 else 0.0, u, n, par["tau_valve"], par["omega_valve"],
+                               par["zeta_valve"])
+    return [xd] if n == 1 else [xd, xdd]
+
+
 def spool_opening(spool, u, par):
     """The opening acting on the edges: the command, or the spool state, saturated at u_sat."""
     x = u if spool_states(par) == 0 else spool[0]

@@ -33,9 +33,16 @@ def pid_demand(e, integral, ed, qd_ref, kp, ki, kd, kff, sign):
     return sign * (kp * e + ki * integral + kd * ed + kff * qd_ref)
 
 
-def integrate_error(integral, e, h, v, u_max, sign):
-    """I + e h over a step (the error at the step start held), unless v is saturated and sign e pushes it further."""
+def integral_rate(e, v, u_max, sign):
+    """dI/dt of the conditional integration: e, or 0 while v is saturated and sign e pushes it further."""
     push = sign * e  # the direction integrating e moves v in (Ki >= 0)
     if (v >= u_max and push > 0.0) or (v <= -u_max and push < 0.0):
-        return integral
-    return integral + e * h
+        return 0.0
+    return e
+
+
+def integrate_error(integral, e, h, v, u_max, sign):
+    """I + e h over a step (the error at the step start held), unless v is saturated and sign e pushes it further
+    (integral_rate over the step, its inputs held)."""
+    rate = integral_rate(e, v, u_max, sign)
+    return integral if rate == 0.0 else integral + rate * h

@@ -58,3 +58,11 @@ def spool_response(x, xd, u, t, order, tau, omega, zeta):
     y_new = e * (ch * y + sh * (-s * y + yd))
     yd_new = e * (ch * yd + sh * (-omega * omega * y + (-2.0 * zeta * omega - s) * yd))
     return u + complex(y_new).real, complex(yd_new).real
+
+
+def spool_rate(x, xd, u, order, tau, omega, zeta):
+    """(x', x'') of the spool opening under the command u: the equations that spool_response solves exactly,
+    x' = (u - x)/tau (first order, x'' unused: 0) or x'' = omega^2 (u - x) - 2 zeta omega x' (second order)."""
+    if order == 1:
+        return (u - x) / tau, 0.0
+    return xd, omega * omega * (u - x) - 2.0 * zeta * omega * xd
