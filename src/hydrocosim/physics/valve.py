@@ -84,3 +84,11 @@ def spool_rate(x, xd, u, order, tau):
 def saturation_slope(x, limit):
     """d saturate(x, limit)/dx: 1 inside the limits (or without any), 0 beyond them."""
     return 1.0 if limit <= 0.0 or -limit < x < limit else 0.0
+
+
+def spool_derivatives(x, xd, u, order, tau, omega, zeta):
+    """(x', x'') of the spool opening under the command u: the equations that spool_response solves exactly,
+    x' = (u - x)/tau (first order, x'' unused: 0) or x'' = omega^2 (u - x) - 2 zeta omega x' (second order)."""
+    if order == 1:
+        return (u - x) / tau, 0.0
+    return xd, omega * omega * (u - x) - 2.0 * zeta * omega * xd
