@@ -155,6 +155,17 @@ def whole_table(m):
     return lines
 
 
+def summary_table(ms):
+    """One row per system: the run against its floor (the target for the seed: 2.0x)."""
+    lines = ["| system | the run, us/step | floor: the master on no-op FMUs, us/step | run / floor "
+             "| FMUs' own compute, us/step |", "|---|---:|---:|---:|---:|"]
+    for m in ms:
+        compute = sum(m["inside"].values()) - sum(m["floor"].values())
+        lines.append(f"| {m['sc'].path.name} | {us(m['wall'])} | {us(m['mirror_wall'])} "
+                     f"| **{m['wall'] / m['mirror_wall']:.2f}** | {us(compute)} |")
+    return lines + ["", "Target (issue 14): the seed within 2.0 times its floor."]
+
+
 def old_table(ms):
     """The table of bench_masters section (c), one row per measured system."""
     lines = ["| system, run | steps | FMU calls per step (the master's, counted) | floor: bare calls, us/step "
@@ -229,6 +240,7 @@ def main():
         ms = [measure(env, system, overrides, args.repeat) for system in systems]
         ex = examples(env, args.stop) if args.examples else []
     lines = ["# The seed against its floor of bare FMU calls", "", provenance("bench_floor.py", started), ""]
+    lines += ["## Summary", ""] + summary_table(ms) + [""]
     for m in ms:
         lines += [f"## {m['system']}: per FMU instance ({m['steps']} steps, {m['status']})", ""]
         lines += instance_table(m) + ["", f"## {m['system']}: the whole run", ""] + whole_table(m) + [""]

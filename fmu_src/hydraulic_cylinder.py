@@ -37,6 +37,8 @@ class HydraulicCylinder(Slave):
         self.rod_effects, self.general = cylinder.effects(self.v)  # general: the chambers need the general balance
         self.par = dict(self.v)
         self.kin_memo = None
+        a, L, b, d, c = self.geometry
+        self.arm = kin.joint_frame_arm(a, L, c)
 
     def initial_state(self):
         self.derive()
@@ -65,8 +67,7 @@ class HydraulicCylinder(Slave):
         outputs ask four times)."""
         q = self.joint()[0]
         if self.kin_memo is None or self.kin_memo[0] != q:
-            a, L, b, d, c = self.geometry
-            self.kin_memo = (q, kin.cylinder_kinematics_second(q, a, L, b, d, c))
+            self.kin_memo = (q, kin.stroke_kinematics(q, self.arm, self.geometry[2], self.geometry[3]))
         return self.kin_memo[1] if second else self.kin_memo[1][:2]
 
     output_groups = OUTPUT_GROUPS

@@ -116,8 +116,13 @@ class Slave(Fmi2Slave):
 
     def nonfinite_inputs(self):
         """The refusal for inputs that are not finite, or None."""
-        bad = [name for name in self.input_names if not math.isfinite(self.v[name])]
-        return f"input {', '.join(bad)} is not finite" if bad else None
+        if not self.nonfinite:
+            return None
+        return f"input {', '.join(n for n in self.input_names if n in self.nonfinite)} is not finite"
+
+    def scan_inputs(self):
+        """self.nonfinite from the input values (kept up to date by every set, so that a step need not scan)."""
+        self.nonfinite = {name for name in self.input_names if not math.isfinite(self.v[name])}
 
     def fail(self, time, cause):
         """Log an error naming instance, time and cause; the call is refused (fmi2Error)."""
@@ -133,6 +138,10 @@ class Slave(Fmi2Slave):
         self.initialized = False
         self.written = {}  # inputs set since the last step
         self.input_names = [var.name for var in variables if var.causality == "input"]
+        self.scan_inputs()
+        self.fixed = {var.name for var in variables if var.causality == "parameter"}
+        self.group_of = {var.name: self.output_groups.get(var.name, "all") for var in variables
+                         if var.causality == "output"}
         for var in variables:
             kind = Integer if var.type == "Integer" else Real
             kwargs = dict(causality=_CAUSALITY[var.causality], description=var.description)
@@ -144,6 +153,7 @@ class Slave(Fmi2Slave):
                 kwargs.update(variability=Fmi2Variability.fixed if fixed else Fmi2Variability.continuous,
                               getter=self._getter(var.name), setter=self._setter(var.name, fixed))
             self.register_variable(kind(var.name, **kwargs))
+        self.vars_setter = {var.name: var.setter for var in self.vars.values() if var.setter is not None}
 
     def _getter(self, name):
         return lambda: self.v[name]
@@ -156,6 +166,7 @@ class Slave(Fmi2Slave):
             self.v[name] = value
             self.written[name] = True
             self.dirty = True
+            self.scan_inputs()
         return set_value
 
     def _output_getter(self, name):
@@ -170,7 +181,7 @@ class Slave(Fmi2Slave):
     def _refresh(self, group):
         """The outputs of the group brought up to date; with a non-finite input they keep their last values
         (never NaN; doStep refuses)."""
-        if self.dirty and self.nonfinite_inputs() is None:
+        if self.dirty and not self.nonfinite:
             if not self.initialized:  # initialization mode: the state follows the parameters
                 self.initial_state()
             self.snapshot()
@@ -196,6 +207,7 @@ class Slave(Fmi2Slave):
         self.v = dict(state["values"])
         for name, value in copy.deepcopy(state["state"]).items():
             setattr(self, name, value)
+        self.scan_inputs()
         if self.initialized:
             self.derive()
         self.dirty = True
@@ -236,7 +248,8 @@ class Slave(Fmi2Slave):
         return None
 
     def _accessors(self, vrs, kind, setting):
-        """The getters (or setters) of a value-reference list, checked once and kept; None if refused."""
+        """(names, output groups read, whether a fixed parameter is among them) of a value-reference list,
+        checked once and kept; None if refused."""
         key = (kind, setting, tuple(vrs))
         found = self._checked.get(key)
         if found is None:
@@ -246,23 +259,43 @@ class Slave(Fmi2Slave):
                 return None
             if len(self._checked) > 256:  # a host asking for ever new lists: keep it bounded
                 self._checked.clear()
-            found = self._checked[key] = [self.vars[vr].setter if setting else self.vars[vr].getter for vr in vrs]
+            names = [self.vars[vr].name for vr in vrs]
+            groups = tuple(dict.fromkeys(self.group_of[n] for n in names if n in self.group_of))
+            found = self._checked[key] = (names, groups, not self.fixed.isdisjoint(names))
         return found
 
     def _get(self, vrs, kind):
-        getters = self._accessors(vrs, kind, False)
-        if getters is None:
+        found = self._accessors(vrs, kind, False)
+        if found is None:
             return [_ZERO[kind]] * len(vrs)
+        names, groups, _ = found
+        for group in groups:
+            if self.dirty or group not in self.fresh:
+                self._refresh(group)
+        v = self.v
         if kind is Real:  # every Real value is a float (declare, setters, the models' own arithmetic)
-            return [getter() for getter in getters]
+            return [v[name] for name in names]
         cast = _CAST[kind]
-        return [cast(getter()) for getter in getters]
+        return [cast(v[name]) for name in names]
 
     def _set(self, vrs, values, kind):
-        setters = self._accessors(vrs, kind, True)
-        if setters is not None:
-            for setter, value in zip(setters, values):
-                setter(value)
+        found = self._accessors(vrs, kind, True)
+        if found is None:
+            return
+        names, _, fixed = found
+        if fixed and self.initialized:  # FMI 2.0: a fixed parameter cannot change after initialization
+            for name, value in zip(names, values):
+                self.vars_setter[name](value)
+            return
+        v, written = self.v, self.written
+        for name, value in zip(names, values):
+            v[name] = value
+            written[name] = True
+        self.dirty = True
+        if kind is Real:
+            total = sum(values)  # finite unless a value is inf or nan (or the sum overflows: then a scan finds none)
+            if self.nonfinite or total - total != 0.0:
+                self.scan_inputs()
 
     def get_real(self, vrs):
         return self._get(vrs, Real)

@@ -102,7 +102,7 @@ class Mechanism(Slave):
 
     def snapshot(self):
         """The state and torques the outputs are computed at (kept: a non-finite input leaves them)."""
-        self.at = [list(self.y), self.torques()]
+        self.at = [self.y, self.torques()]  # advance replaces y, never changes it in place
 
     def compute_group(self, group):
         """The outputs of one group at the state and torques self.at."""

@@ -14,15 +14,20 @@ class ValveProgram(TimeTable):
     spec = MODELS["ValveProgram"]
     table_values = "table_u"
 
+    def derive(self):
+        super().derive()
+        n = self.n_channels
+        self.channels = [(f"u[{k}]", f"sign[{k}]") for k in range(1, n + 1)]
+
     def compute_outputs(self):
         v, t = self.v, self.time
         if self.problems:  # no interpolant: outputs keep their values
             return
         if v["program"] == TABLE:
             times, tables = self.table
-            for k, values in enumerate(tables, start=1):
-                v[f"u[{k}]"] = v[f"sign[{k}]"] * table_program(t, times, values)
+            for (out, sign), values in zip(self.channels, tables):
+                v[out] = v[sign] * table_program(t, times, values)
         else:
             u = triangular_program(t, v["U"], v["tau"])
-            for k in range(1, self.n_channels + 1):
-                v[f"u[{k}]"] = v[f"sign[{k}]"] * u
+            for out, sign in self.channels:
+                v[out] = v[sign] * u

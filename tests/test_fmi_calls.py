@@ -212,6 +212,22 @@ def test_non_finite_inputs_are_refused_and_outputs_stay_finite(cylinder, name, v
     fmu.freeInstance()
 
 
+def test_a_non_finite_input_among_others_is_found_and_a_finite_one_clears_it(arm):
+    fmu = arm.initialized()
+    torques = [arm.vr[f"Q[{k}]"] for k in (1, 2, 3)]
+    fmu.setReal(torques, [1.0, float("inf"), -float("inf")])  # the batch's sum is nan
+    refused(lambda: fmu.doStep(0.0, 1e-3))
+    assert "input Q[2], Q[3] is not finite" in arm.text()
+    fmu.setReal(torques[1:2], [0.0])
+    refused(lambda: fmu.doStep(0.0, 1e-3))
+    assert "input Q[3] is not finite" in arm.text()
+    fmu.setReal(torques, [1e308, 1e308, 0.0])  # finite values whose sum overflows: not refused for it
+    fmu.setReal(torques, [0.0, 0.0, 0.0])
+    fmu.doStep(0.0, 1e-3)  # fmi2OK (fmpy raises otherwise)
+    assert "not finite" not in arm.text()
+    fmu.freeInstance()
+
+
 def test_reset_returns_the_instance_to_its_initial_state(arm):
     torques = {"Q[1]": 20.0, "Q[2]": -5.0, "Q[3]": 1.0}
     names = [f"q[{k}]" for k in (1, 2, 3)] + [f"qd[{k}]" for k in (1, 2, 3)]

@@ -123,8 +123,18 @@ def generalized_force_moment(q, n, a, L, b, c=IDENTITY):
 
 def cylinder_kinematics_second(q, a, L, b, d, c=IDENTITY):
     """(s_k, s'_k, s''_k) of eq. 6 at once: T_k(q) w = R_z(q)^T (C_k^T w) and its q-derivatives in closed form."""
+    return stroke_kinematics(q, joint_frame_arm(a, L, c), b, d)
+
+
+def joint_frame_arm(a, L, c=IDENTITY):
+    """C_k^T (a_k - L_k): the hinge arm in joint k's frame before its rotation by q_k (eq. 6)."""
     w = sub(a, L)
-    v0, v1, v2 = (c[0][i] * w[0] + c[1][i] * w[1] + c[2][i] * w[2] for i in range(3))  # C_k^T w
+    return tuple(c[0][i] * w[0] + c[1][i] * w[1] + c[2][i] * w[2] for i in range(3))
+
+
+def stroke_kinematics(q, arm, b, d):
+    """(s_k, s'_k, s''_k) of eq. 6 from arm = joint_frame_arm(a_k, L_k, C_k), in closed form."""
+    v0, v1, v2 = arm
     cq, sq = math.cos(q), math.sin(q)
     r = (b[0] - (cq * v0 + sq * v1), b[1] - (cq * v1 - sq * v0), b[2] - v2)
     r1 = (cq * v1 - sq * v0, -(cq * v0 + sq * v1), 0.0)  # T' w = -dr/dq
