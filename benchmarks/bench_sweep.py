@@ -3,7 +3,8 @@
 
     python benchmarks/bench_sweep.py [--cases 8] [--stop 1.0] [--quick]
 
-Prints a Markdown table: cases per minute, the ratio, per-case cost and the cost model for N machines.
+Prints a Markdown table: cases per minute, the ratio, per-case cost (also the median case's own wall time per
+simulated second) and the cost model for N machines.
 """
 import argparse
 import os
@@ -73,6 +74,8 @@ dq1 = {{ variable = "arm.q[1]", reduce = "change" }}
         c2.close()
         cl2.close()
     per_case = t_serial / args.cases
+    walls = sorted(r["wall_time"] for r in serial)
+    median = walls[len(walls) // 2] if len(walls) % 2 else 0.5 * (walls[len(walls) // 2 - 1] + walls[len(walls) // 2])
     print(f"Sweep throughput, {args.cases} cases of the seed scenario ({args.stop:g} s simulated, 1 ms, Gauss-Seidel "
           f"extrapolation 2), {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}\n")
     print("| run | wall time, s | cases per minute | ratio |")
@@ -80,7 +83,9 @@ dq1 = {{ variable = "arm.q[1]", reduce = "change" }}
     print(f"| serial, one process, FMUs loaded once | {t_serial:.1f} | {60 * args.cases / t_serial:.1f} | 1.00 |")
     print(f"| LocalCluster, 2 worker processes (cluster start included) | {t_cluster:.1f} | "
           f"{60 * args.cases / t_cluster:.1f} | {t_serial / t_cluster:.2f} |")
-    print(f"\nPer-case cost {per_case:.2f} s; scheduler overhead {1e3 * per_task:.2f} ms per task; LocalCluster start "
+    print(f"\nPer-case cost {per_case:.2f} s (the serial wall time / cases, the first case's FMU loading included); "
+          f"the median case's own wall time {median:.3f} s, **{median / args.stop:.3f} s per simulated second**; "
+          f"scheduler overhead {1e3 * per_task:.2f} ms per task; LocalCluster start "
           f"{startup:.1f} s. Cost model for W worker processes on N machines: wall ~ start + ceil(cases / (N W)) x "
           f"per-case cost + cases x overhead per task.")
 
