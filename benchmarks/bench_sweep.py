@@ -9,6 +9,7 @@ simulated second) and the cost model for N machines.
 import argparse
 import os
 import platform
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -22,6 +23,25 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def noop(x):
     return x
+
+
+def scheduler_costs(workers=2, tasks=500):
+    """(the scheduler's overhead per task, s; a LocalCluster's start, s)."""
+    client, cluster = connect(workers=workers)
+    try:
+        client.submit(noop, 0).result()  # warm
+        t0 = time.perf_counter()
+        client.gather(client.map(noop, range(tasks), pure=False))
+        per_task = (time.perf_counter() - t0) / tasks
+    finally:
+        client.close()
+        cluster.close()
+    t0 = time.perf_counter()
+    client, cluster = connect(workers=workers)
+    startup = time.perf_counter() - t0
+    client.close()
+    cluster.close()
+    return per_task, startup
 
 
 def main():
@@ -58,24 +78,9 @@ dq1 = {{ variable = "arm.q[1]", reduce = "change" }}
         t_cluster = time.perf_counter() - t0
         assert all(r["status"] == "ok" for r in rows + serial)
         assert sorted(r["dq1"] for r in rows) == sorted(r["dq1"] for r in serial)
-        client, cluster = connect(workers=2)
-        try:
-            client.submit(noop, 0).result()  # warm
-            n = 500
-            t0 = time.perf_counter()
-            client.gather(client.map(noop, range(n), pure=False))
-            per_task = (time.perf_counter() - t0) / n
-        finally:
-            client.close()
-            cluster.close()
-        t0 = time.perf_counter()
-        c2, cl2 = connect(workers=2)
-        startup = time.perf_counter() - t0
-        c2.close()
-        cl2.close()
+        per_task, startup = scheduler_costs()
     per_case = t_serial / args.cases
-    walls = sorted(r["wall_time"] for r in serial)
-    median = walls[len(walls) // 2] if len(walls) % 2 else 0.5 * (walls[len(walls) // 2 - 1] + walls[len(walls) // 2])
+    median = statistics.median(r["wall_time"] for r in serial)
     print(f"Sweep throughput, {args.cases} cases of the seed scenario ({args.stop:g} s simulated, 1 ms, Gauss-Seidel "
           f"extrapolation 2), {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}\n")
     print("| run | wall time, s | cases per minute | ratio |")
