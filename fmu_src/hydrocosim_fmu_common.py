@@ -163,6 +163,8 @@ class Slave(Fmi2Slave):
             if fixed and self.initialized:  # FMI 2.0: a fixed parameter cannot change after initialization
                 self.fail(self.time, f"parameter {name} is fixed after initialization; {value!r} is ignored")
                 return
+            if isinstance(value, float) and not math.isfinite(value):
+                self.keep_outputs()
             self.v[name] = value
             self.written[name] = True
             self.dirty = True
@@ -190,6 +192,13 @@ class Slave(Fmi2Slave):
         if group not in self.fresh and not self.dirty:
             self.compute_group(group)
             self.fresh.append(group)
+
+    def keep_outputs(self):
+        """Before a non-finite input is written: every output group brought up to date at the last finite
+        inputs, so that the values read while the input stays non-finite are those (never NaN)."""
+        if self.initialized and not self.terminated and not self.nonfinite:
+            for group in dict.fromkeys(self.group_of.values()):
+                self._refresh(group)
 
     def vector(self, prefix, n=3):
         """(x[1], ..., x[n]) for prefix "x", or (x[k,1], ..., x[k,n]) for prefix "x[k,"."""
@@ -283,6 +292,10 @@ class Slave(Fmi2Slave):
         if found is None:
             return
         names, _, fixed = found
+        if kind is Real:
+            total = sum(values)  # finite unless a value is inf or nan (or the sum overflows: then a scan finds none)
+            if total - total != 0.0:
+                self.keep_outputs()
         if fixed and self.initialized:  # FMI 2.0: a fixed parameter cannot change after initialization
             for name, value in zip(names, values):
                 self.vars_setter[name](value)
@@ -292,10 +305,8 @@ class Slave(Fmi2Slave):
             v[name] = value
             written[name] = True
         self.dirty = True
-        if kind is Real:
-            total = sum(values)  # finite unless a value is inf or nan (or the sum overflows: then a scan finds none)
-            if self.nonfinite or total - total != 0.0:
-                self.scan_inputs()
+        if kind is Real and (self.nonfinite or total - total != 0.0):
+            self.scan_inputs()
 
     def get_real(self, vrs):
         return self._get(vrs, Real)
