@@ -6,7 +6,7 @@ paper's path unchanged, several Mechanisms, and an external FMU refused.
 What to expect of the co-simulation: these scenarios run Gauss-Seidel with zero-order hold
 (extrapolation 0), so the cylinders see q, qd and u held over each 1 ms step and the controller integrates
 its error by explicit Euler. That is a first-order method: its error against the continuous-time limit (this
-reference) is O(h), and halving h halves it (measured over the full runs: ratio 1.95 to 2.38 for every joint
+reference) is O(h), and halving h halves it (measured over the full runs: ratio 1.99 to 2.6 for every joint
 angle and chamber pressure of both scenarios). The bounds below are the errors measured at 1 ms over the
 spans given, with a margin of about 1.5 to 2.
 """
@@ -35,10 +35,10 @@ JOINTS = ("arm.q[1]", "arm.q[2]", "arm.q[3]")
 # the bound asserted, with the value measured in a comment. The excavator's arm starts to move at 1 s, the
 # crane's lift and jib at 1 s, its slew at 3.5 s.
 CASES = {
-    "excavator": (EXCAVATOR, 2.0, {"arm.q[1]": 8e-4, "arm.q[2]": 1.6e-3, "arm.q[3]": 5e-3},  # 4.5e-4 8.4e-4 2.6e-3
-                  {"boom": 8e5, "stick": 8e5, "bucket": 1e6}),  # Pa; measured 4.6e5, 4.6e5, 6.1e5
-    "crane": (CRANE, 4.5, {"arm.q[1]": 3e-3, "arm.q[2]": 5e-4, "arm.q[3]": 1e-3},  # 1.7e-3 2.9e-4 6.0e-4
-              {"slew": 6e6, "lift": 1e6, "jib": 6e5}),  # Pa; measured 3.9e6, 6.7e5, 3.6e5
+    "excavator": (EXCAVATOR, 2.0, {"arm.q[1]": 5e-4, "arm.q[2]": 6e-4, "arm.q[3]": 8e-4},  # 2.6e-4 3.0e-4 4.1e-4
+                  {"boom": 5e4, "stick": 5e4, "bucket": 5e4}),  # Pa; measured 2.6e4, 2.6e4, 2.7e4
+    "crane": (CRANE, 4.5, {"arm.q[1]": 7e-4, "arm.q[2]": 5e-4, "arm.q[3]": 7e-4},  # 3.5e-4 2.5e-4 3.5e-4
+              {"slew": 6e4, "lift": 4e4, "jib": 6e4}),  # Pa; measured 3.1e4, 1.8e4, 3.1e4
 }
 _RUNS = {}
 
@@ -69,20 +69,20 @@ def test_cosimulation_agrees_with_the_reference(name, fmu_dir):
     for joint, bound in joints.items():
         err = max_error(cosim, ref, (joint,))
         assert err < bound, (joint, err)
-        assert np.ptp(ref[joint]) > 0.15  # the joint really moves: 0.19 to 0.61 rad in these spans
+        assert np.ptp(ref[joint]) > 0.15  # the joint really moves: 0.19 to 0.60 rad in these spans
     for cyl, bound in cylinders.items():
         err = max_error(cosim, ref, (f"{cyl}.p1", f"{cyl}.p2"))
         assert err < bound, (cyl, err)
     # the controller's output, which only a reference of the closed loop has: within the same O(h)
     for k in (1, 2, 3):
         u_max = sc.instances["ctrl"].parameter(f"u_max[{k}]")
-        assert max_error(cosim, ref, (f"ctrl.u[{k}]",)) < 0.25 * u_max  # measured 0.012 to 0.15 u_max
+        assert max_error(cosim, ref, (f"ctrl.u[{k}]",)) < 5e-3 * u_max  # measured 0.0012 to 0.0021 u_max
         assert np.max(np.abs(ref[f"ctrl.u[{k}]"])) <= u_max  # the saturation holds in the continuous form too
 
 
 def test_cosimulation_error_is_first_order_in_the_step(fmu_dir):
     """Halving the communication step halves the error against the reference: both solve the same equations,
-    the co-simulation with a first-order (held-input) coupling (crane, 4.5 s; measured ratio 2.02)."""
+    the co-simulation with a first-order (held-input) coupling (crane, 4.5 s; measured ratio 2.00)."""
     sc, fine, ref = case_runs("crane", fmu_dir)
     coarse = co_simulate(load_scenario(CRANE, stop_time=CASES["crane"][1], step=2e-3), fmu_dir=fmu_dir)
     e_fine = max_error(fine, ref, JOINTS, slice(None, None, 2))
@@ -93,8 +93,8 @@ def test_cosimulation_error_is_first_order_in_the_step(fmu_dir):
 @pytest.mark.parametrize("name", CASES)
 def test_reference_tolerance_moves_it_far_less_than_the_cosimulation_error(name, fmu_dir):
     """The yardstick itself: its tolerance tightened tenfold (the scenario's rtol 1e-7 to 1e-8) moves the joints
-    and the pressures by less than a hundredth of the co-simulation's error (measured: 1/20000 and 1/8600 for
-    the excavator over 2 s, 1/170 and 1/150 for the crane over 4.5 s, its slew the most sensitive)."""
+    and the pressures by less than a hundredth of the co-simulation's error (measured: 1/100000 and 1/6200 for
+    the excavator over 2 s, 1/41000 and 1/3000 for the crane over 4.5 s)."""
     sc, cosim, ref = case_runs(name, fmu_dir)
     tight = solve_reference(sc, rtol=1e-8)
     pressures = [c for c in ref.names if c.endswith((".p1", ".p2"))]
@@ -335,9 +335,9 @@ def test_the_reference_conserves_the_lift_cylinders_fluid():
         displaced = sign * g(f"F{i}") * (ref["lift.s"][-1] - ref["lift.s"][0])
         total = np.trapezoid(np.abs(inflow), t)
         assert total > 1e-3  # a litre or more went through
-        # the trapezoidal rule's O(dt^2) error: measured 1e-7 of the volume through at 1 ms, 4e-7 at 2 ms
+        # the trapezoidal rule's O(dt^2) error: measured 1e-7 of the volume through at 1 ms, 5e-7 at 2 ms
         assert abs(np.trapezoid(inflow, t) - displaced - compressed) < 1e-6 * total
-        assert compressed > 5e-3 * total  # and what compressed is far more than that (measured 1.1 %)
+        assert compressed > 5e-3 * total  # and what compressed is far more than that (measured 1.0 and 1.3 %)
 
 
 def test_an_unknown_solver_is_refused_naming_the_key(tmp_path, capsys):
