@@ -14,9 +14,11 @@ from hydrocosim_fmu_core.models import MODELS, cylinder
 from hydrocosim_fmu_core.physics import chambers, fluid, rod, stiff
 from hydrocosim_fmu_core.physics import hydraulics as hyd
 from hydrocosim_fmu_core.physics import kinematics as kin
+from hydrocosim_fmu_core.physics import supply as sup
 
 # the valve's flows and the interface Jacobian; the rest, what a joint needs of its cylinder, is "force"
-FLOW = ("Q_leak", "Q_relief1", "Q_relief2", "Qv1", "Qv2", "u_spool", "dQ_dq", "dQ_dqd", "dQ_dt")
+FLOW = ("Q_leak", "Q_relief1", "Q_relief2", "Qv1", "Qv2", "u_spool", "dQ_dq", "dQ_dqd", "dQ_dt") + tuple(
+    var.name for var in cylinder.supply_port_variables() if var.causality == "output")
 OUTPUT_GROUPS = {var.name: "flow" if var.name in FLOW else "force" for var in MODELS["HydraulicCylinder"].declare()
                  if var.causality == "output"}
 
@@ -108,6 +110,7 @@ class HydraulicCylinder(Slave):
         v = self.v
         s, sp, spp, k_rod, c_rod = self.at
         p1, p2, vols = v["p1"], v["p2"], (v["vol1"], v["vol2"])
+        ps = self.use_supply()
         if self.general:
             y = [p1, p2]
             f = chambers.flows(y, self.spool, v["u"], self.par)
@@ -117,12 +120,12 @@ class HydraulicCylinder(Slave):
             moduli = [fluid_modulus(p, self.par) for p in (p1, p2)]
             conductances = chambers.net_inflow_conductances(y, self.spool, v["u"], self.par)
         else:
-            v["Qv1"], v["Qv2"] = hyd.valve_flows(v["u"], p1, p2, v["p_supply"], v["p_tank"], v["mu"], v["rho"])
+            v["Qv1"], v["Qv2"] = hyd.valve_flows(v["u"], p1, p2, ps, v["p_tank"], v["mu"], v["rho"])
             v["u_spool"], v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = v["u"], 0.0, 0.0, 0.0
             net = (v["Qv1"], v["Qv2"])
             moduli = (v["E"], v["E"])
             conductances = [hyd.orifice_conductance(abs(v["u"]), src, p, v["mu"], v["rho"]) for p, src in
-                            zip((p1, p2), hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"]))]
+                            zip((p1, p2), hyd.valve_sources(v["u"], ps, v["p_tank"]))]
         # across a step each chamber is a spring E F^2 s'^2 / V relaxing through its valve (Maxwell)
         springs, damp, rate_q = [], 0.0, 0.0
         if min(vols) > 0.0:
@@ -134,6 +137,40 @@ class HydraulicCylinder(Slave):
         v["dQ_dq"] = hyd.locked_stiffness(v["N"], sp, spp, springs) + k_rod * sp * sp
         v["dQ_dqd"] = damp + c_rod * sp * sp
         v["dQ_dt"] = rate_q
+        self.supply_port_outputs(ps, conductances, moduli, vols)
+
+    def supply_pressure(self):
+        """p_n: the input p_s where a supply is connected (> 0), else the parameter p_supply."""
+        ps = self.v["p_s"]
+        return ps if ps > 0.0 else self.v["p_supply"]
+
+    def use_supply(self):
+        """The supply pressure in force, also in the general balance's mapping; returns it."""
+        ps = self.supply_pressure()
+        if self.general:
+            self.par["p_supply"] = ps
+        return ps
+
+    def supply_port_outputs(self, ps, conductances, moduli, vols):
+        """The supply and tank ports' flows, the load-sensing pressure, each valve edge's throttling loss and the
+        interface conductance dQ_supply/dp_s, weighted by how far each fed chamber follows p_s within a step."""
+        v = self.v
+        p1, p2, pt = v["p1"], v["p2"], v["p_tank"]
+        if self.general:
+            edges = chambers.edge_flow_parts(v["u_spool"], p1, p2, self.par)
+            fed1, fed2, *slopes = chambers.supply_edges(v["u_spool"], p1, p2, self.par)
+        else:
+            u = v["u"]
+            edges, fed1, fed2 = sup.paper_edge_flows(u, v["Qv1"], v["Qv2"]), u > 0.0, u < 0.0
+            slopes = (conductances[0] if fed1 else 0.0, conductances[1] if fed2 else 0.0)
+        (v["Q_supply"], v["Q_tank"], v["P_loss_P1"], v["P_loss_1T"], v["P_loss_P2"],
+         v["P_loss_2T"]) = sup.port_outputs(*edges, p1, p2, ps, pt)
+        v["p_LS"] = sup.load_pressure(fed1, fed2, p1, p2, pt)
+        g = 0.0
+        for slope, e, vol, conductance in zip(slopes, moduli, vols, conductances):
+            if slope and vol > 0.0:
+                g += slope * hyd.relaxation_weights(e * conductance / vol, self.last_step)[0]
+        v["dQs_dps"] = g
 
     def rod_forces(self, s, sd, sp):
         """(N_stop, N_fric, dN/ds, dN/dsd) of the end stops and the friction at rod position s, velocity sd."""
@@ -153,6 +190,9 @@ class HydraulicCylinder(Slave):
 
     def advance(self, current_time, step_size):
         v = self.v
+        if v["p_s"] < 0.0:
+            return f"input p_s = {v['p_s']:.6g} Pa is negative: a supply pressure, or 0 (unconnected: p_supply)"
+        self.use_supply()
         q, qd = self.joint()
         try:
             s, sp = self.kinematics()
@@ -214,7 +254,7 @@ class HydraulicCylinder(Slave):
                                                    lambda p: chambers.project(p, par))
             return p[0], p[1], [sub, None], chambers.spool_at(spool, u, h, par)
         vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
-        src1, src2 = hyd.valve_sources(v["u"], v["p_supply"], v["p_tank"])
+        src1, src2 = hyd.valve_sources(v["u"], self.supply_pressure(), v["p_tank"])
         k = v["mu"] * abs(v["u"]) * math.sqrt(2.0 / v["rho"])
         # held s, s': each chamber's eq. 4-5 solved exactly over h (no substeps, no tolerance needed)
         p1 = hyd.chamber_step_exact(p1, h, v["E"] / vol1, k, src1, -v["F1"] * sd)

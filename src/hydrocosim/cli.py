@@ -168,6 +168,10 @@ def _print_stats(s):
     reduced = f", {s['reduced_order_steps']} with a lower-order hold" if s.get("reduced_order_steps") else ""
     print(f"coupling iterations {s['iterations']} (unconverged steps {s['unconverged_steps']}{reduced}), rejected "
           f"steps {s['rejected_steps']}, energy residual at the power bonds {s['energy_residual']:.3g} J")
+    if "supply_energy_residual" in s:
+        carried = s["supply_energy_carried"]
+        print(f"of which at the supply-consumer bonds {s['supply_energy_residual']:.3g} J, of {carried:.4g} J they "
+              f"carried ({100 * s['supply_energy_residual'] / carried if carried else 0.0:.2g} %)")
 
 
 def cmd_run(args):

@@ -1,8 +1,10 @@
-"""The energy balance of a run after the valves close: kinetic + gravity + locked-fluid energy."""
+"""Energy balances of a run: after the valves close, kinetic + gravity + locked-fluid energy; on a supply, what
+the pump delivered against where it went."""
 import numpy as np
 
 from .models.mechanism import chain
 from .physics import dynamics as dyn
+from .physics import fluid
 
 
 def energy_change(results, scenario, after):
@@ -39,3 +41,62 @@ def energy_drift(results, scenario, after):
     """
     kinetic, change = energy_change(results, scenario, after)
     return float((change.max() - change.min()) / kinetic.max())
+
+
+def integral(results, expression):
+    """The trapezoidal integral over the run of a sampled power (an array over results.time)."""
+    y = np.asarray(expression, dtype=float)
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(results.time)))
+
+
+def _consumer_terms(results, inst):
+    """Where the energy a cylinder drew at its supply port went (gauge, relative to its tank pressure), in J:
+    its valve's throttling, leakage and port reliefs, friction and end stops, the compression of its chambers and
+    the tank pressure on the rod's area. The rest is the work on the mechanism (docs/scenarios.md)."""
+    p, r = inst.parameter, (lambda var: np.asarray(results[f"{inst.name}.{var}"]))  # noqa: E731
+    pt, sd = p("p_tank"), r("sd")
+    valve = integral(results, sum(r(f"P_loss_{e}") for e in ("P1", "1T", "P2", "2T")))
+    p1, p2 = r("p1"), r("p2")
+    leak = integral(results, r("Q_leak") * (p1 - p2) + p("G_ext1") * (p1 - pt) ** 2 + p("G_ext2") * (p2 - pt) ** 2)
+    relief = integral(results, (p1 - pt) * r("Q_relief1") + (p2 - pt) * r("Q_relief2"))
+    friction = integral(results, r("N_fric") * sd)
+    stops = -integral(results, r("N_stop") * sd)
+    mod = (p("E"), p("air_fraction"), p("p_atm"), p("kappa"), p("E_line"))
+    stored = 0.0
+    for i in (1, 2):
+        pc, vol = r(f"p{i}"), r(f"vol{i}")
+        mid, vmid = 0.5 * (pc[1:] + pc[:-1]), 0.5 * (vol[1:] + vol[:-1])
+        modulus = np.array([fluid.effective_bulk_modulus(x, *mod) for x in mid])
+        stored += float(np.sum((mid - pt) * vmid / modulus * np.diff(pc)))
+    s = r("s")
+    stored -= pt * (p("F1") - p("F2")) * (s[-1] - s[0])
+    return {"valve": valve, "leakage and port reliefs": leak + relief, "friction": friction, "end stops": stops,
+            "stored in the chambers": stored}
+
+
+def supply_balance(results, scenario):
+    """The energy balance of a run on HydraulicSupply units, in J: what the pumps delivered and where it went
+    (relief valves, the supply lines' stored energy, each consumer's terms, the work on the mechanisms as the
+    change of their kinetic and potential energy) and the residual. Needs the outputs of docs/scenarios.md's
+    energy table recorded (the supplies' E_*, the cylinders' ports, pressures, volumes and rod forces, E_kin, q)."""
+    first_last = lambda name: float(results[name][-1] - results[name][0])  # noqa: E731
+    terms, fed = {"pump": 0.0, "relief valve": 0.0, "stored in the supply line": 0.0}, set()
+    for inst in scenario.instances.values():
+        if inst.model == "HydraulicSupply":
+            terms["pump"] += first_last(f"{inst.name}.E_pump")
+            terms["relief valve"] += first_last(f"{inst.name}.E_relief")
+            terms["stored in the supply line"] += first_last(f"{inst.name}.E_stored")
+            fed |= {c.dst[0] for c in scenario.connections if c.src == (inst.name, "p_s")}
+    consumers = {}
+    for name in sorted(fed):
+        consumers[name] = _consumer_terms(results, scenario.instances[name])
+    work = 0.0
+    for inst in scenario.instances.values():
+        if inst.model == "Mechanism":
+            links, gravity = chain(inst.values(), inst.size)
+            qs = [np.asarray(results[f"{inst.name}.q[{k}]"]) for k in range(1, inst.size + 1)]
+            ends = [dyn.potential_energy(links, [q[j] for q in qs], gravity) for j in (0, -1)]
+            work += first_last(f"{inst.name}.E_kin") + ends[1] - ends[0]
+    spent = terms["relief valve"] + terms["stored in the supply line"] + work + \
+        sum(sum(c.values()) for c in consumers.values())
+    return {**terms, "consumers": consumers, "work on the mechanism": work, "residual": terms["pump"] - spent}

@@ -2,21 +2,23 @@
 scipy's stiff Radau IIA method, from the same scenario file, writing the same column names for every
 recorded variable it computes.
 
-It is the yardstick of every coupling test: no communication step, no held inputs. Every built-in model
-is a unit of the ODE: the Mechanism (its q, q'), the HydraulicCylinder (p1, p2 and, with spool dynamics,
-the spool states; every effect beyond the paper), the JointPositionController (its integrals I[k], the
-conditional integration in its continuous form), the ValveProgram and the JointTrajectory (functions of
-time). The connections are followed at every evaluation, so any number of Mechanisms, cylinders on held
-joints and controllers fit. The integration stops at every kink of an input in time (the valve programs'
-and trajectories' table points) and at every switch of a controller's conditional integration (located as
-an event of the ODE), so that no step straddles a jump of the right-hand side.
+It is the yardstick of every coupling test: no communication step, no held inputs. Every built-in model is a
+unit of the ODE: the Mechanism (its q, q'), the HydraulicCylinder (p1, p2 and, with spool dynamics, the spool
+states; every effect beyond the paper), the JointPositionController (its integrals I[k], the conditional
+integration in its continuous form), the ValveProgram and the JointTrajectory (functions of time) and the
+HydraulicSupply (the fluid stored in its line, with the volumes and energies of its pump, relief valve and
+consumers as quadratures). The connections are followed at every evaluation, so any number of Mechanisms,
+cylinders on held joints, supplies and controllers fit. The integration stops at every kink of an input in
+time (the valve programs' and trajectories' table points) and at every switch of a controller's conditional
+integration (located as an event of the ODE), so that no step straddles a jump of the right-hand side.
 
-What only a co-simulation has is left out: the interface-model inputs (the optional ones: Minv, qdd_free,
-K, D, dQdt) model the other side across a step, which a monolithic model does not have; the friction cap
-across a step (physics.rod.limited_friction) goes with them; and the cylinders' interface Jacobian (dQ_dq,
-dQ_dqd, dQ_dt) is not in its results. An external FMU file's equations are unknown to it: such a scenario
-is refused.
+What only a co-simulation has is left out: the interface-model inputs (Minv, qdd_free, K, D, dQdt, G) model
+the other side across a step, which a monolithic model does not have; the friction cap across a step
+(physics.rod.limited_friction) goes with them; and the interface outputs (the cylinders' dQ_dq, dQ_dqd, dQ_dt,
+dQs_dps, the supply's C_s and G_s) are not in its results. An external FMU file's equations are unknown to it:
+such a scenario is refused.
 """
+import copy
 import time
 
 import numpy as np
@@ -30,12 +32,14 @@ from .physics import chambers, control, rod
 from .physics import dynamics as dyn
 from .physics import hydraulics as hyd
 from .physics import kinematics as kin
+from .physics import supply as sup
 from .physics.programs import table_program, triangular_program
 from .results import Results
 
 METHODS = ("Radau", "BDF", "LSODA", "RK45", "RK23", "DOP853")  # solve_ivp's; the stiff ones first
-# state blocks, in this order in x: the links, the chamber pressures, the spools, the controllers' integrals
-LINKS, PRESSURES, SPOOLS, INTEGRALS = range(4)
+# state blocks, in this order in x: the links, the chamber pressures, the spools, the controllers' integrals, the
+# supplies' stored volumes and quadratures
+LINKS, PRESSURES, SPOOLS, INTEGRALS, SUPPLIES = range(5)
 
 
 class CylinderParameters:
@@ -46,6 +50,12 @@ class CylinderParameters:
         for name in ("d", "F1", "F2", "V1", "V2", "mu", "E", "rho", "p_supply", "p_tank", "p1_0", "p2_0"):
             setattr(self, name, p[name])
         self.a, self.L, self.b, _, self.C = cylinder_model.geometry(p)
+
+    def with_supply(self, ps):
+        """These parameters with the supply pressure ps in place of p_supply (a copy)."""
+        other = copy.copy(self)
+        other.p_supply = ps
+        return other
 
     def kinematics(self, q):
         return kin.cylinder_kinematics(q, self.a, self.L, self.b, self.d, self.C)
@@ -390,30 +400,94 @@ class CylinderUnit(Unit):
         i = self.offset.get(SPOOLS, 0)
         return list(ev.x[i:i + self.n_spool])
 
+    def supplied(self, ev):
+        """(CylinderParameters, parameter mapping) with the supply pressure in force: the input p_s where a supply
+        is connected (> 0), else the parameter p_supply (then the instance's own, as they are)."""
+        ps = ev.input(self, "p_s")
+        if not ps > 0.0 or ps == self.par.p_supply:
+            return self.par, self.values
+        return self.par.with_supply(ps), dict(self.values, p_supply=ps)
+
     def rates(self, ev):
         c, u = ev.core(self), ev.input(self, "u")
+        par, values = self.supplied(ev)
         if not self.general:
-            return {PRESSURES: list(hyd.pressure_rates(c["p1"], c["p2"], c["s"], c["sd"], u, self.par))}
+            return {PRESSURES: list(hyd.pressure_rates(c["p1"], c["p2"], c["s"], c["sd"], u, par))}
         spool = self.spool(ev)
-        return {PRESSURES: chambers.chamber_rates([c["p1"], c["p2"]], c["s"], c["sd"], spool, u, self.values),
-                SPOOLS: chambers.spool_rates(spool, u, self.values)}
+        return {PRESSURES: chambers.chamber_rates([c["p1"], c["p2"]], c["s"], c["sd"], spool, u, values),
+                SPOOLS: chambers.spool_rates(spool, u, values)}
 
     def outputs(self, ev):
-        out, u, par = dict(ev.core(self)), ev.input(self, "u"), self.par
+        out, u = dict(ev.core(self)), ev.input(self, "u")
+        par, values = self.supplied(ev)
+        p1, p2 = out["p1"], out["p2"]
         if self.general:
-            f = chambers.flows([out["p1"], out["p2"]], self.spool(ev), u, self.values)
-            out["vol1"], out["vol2"] = chambers.volumes(out["s"], self.values)
+            f = chambers.flows([p1, p2], self.spool(ev), u, values)
+            out["vol1"], out["vol2"] = chambers.volumes(out["s"], values)
             out.update({name: f[key] for name, key in (("Qv1", "Qv1"), ("Qv2", "Qv2"), ("u_spool", "x"),
                         ("Q_leak", "Q_leak"), ("Q_relief1", "Q_relief1"), ("Q_relief2", "Q_relief2"))})
-            return out
-        out["vol1"], out["vol2"] = hyd.chamber_volumes(out["s"], par.V1, par.V2, par.F1, par.F2)
-        out["Qv1"], out["Qv2"] = hyd.valve_flows(u, out["p1"], out["p2"], par.p_supply, par.p_tank, par.mu, par.rho)
-        out.update({"u_spool": u, "Q_leak": 0.0, "Q_relief1": 0.0, "Q_relief2": 0.0})  # an instantaneous valve
+            edges = chambers.edge_flow_parts(f["x"], p1, p2, values)
+            fed = chambers.supply_edges(f["x"], p1, p2, values)[:2]
+        else:
+            out["vol1"], out["vol2"] = hyd.chamber_volumes(out["s"], par.V1, par.V2, par.F1, par.F2)
+            out["Qv1"], out["Qv2"] = hyd.valve_flows(u, p1, p2, par.p_supply, par.p_tank, par.mu, par.rho)
+            out.update({"u_spool": u, "Q_leak": 0.0, "Q_relief1": 0.0, "Q_relief2": 0.0})  # an instantaneous valve
+            edges, fed = sup.paper_edge_flows(u, out["Qv1"], out["Qv2"]), (u > 0.0, u < 0.0)
+        names = ("Q_supply", "Q_tank", "P_loss_P1", "P_loss_1T", "P_loss_P2", "P_loss_2T")
+        out.update(zip(names, sup.port_outputs(*edges, p1, p2, par.p_supply, par.p_tank)))
+        out["p_LS"] = sup.load_pressure(*fed, p1, p2, par.p_tank)
+        return out
+
+
+class SupplyUnit(Unit):
+    """HydraulicSupply: the fluid stored in its line S (physics.supply, eq. S9), its pressure p_s(S), and the
+    volumes and gauge energies of its pump, relief valve and consumers as quadratures of the same flows."""
+    model = "HydraulicSupply"
+
+    def __init__(self, inst):
+        super().__init__(inst)
+        self.par = inst.values()
+        self.blocks = ((SUPPLIES, len(sup.STATE)),)
+
+    def placed(self):
+        i = self.offset[SUPPLIES]
+        self.state_index = {("V_stored" if name == "S" else name): i + j for j, name in enumerate(sup.STATE)}
+
+    def initial(self, signals):
+        return {SUPPLIES: [0.0] * len(sup.STATE)}
+
+    def tolerances(self, rtol):
+        """rtol x p_relief in pressure: the volumes at the line's compliance, the energies at p_relief."""
+        scale = rtol * self.par["p_relief"] * self.par["V_line"] / self.par["E"]
+        return {SUPPLIES: [scale] * 4 + [scale * self.par["p_relief"]] * 3}
+
+    def core(self, ev):
+        return {"p_s": sup.pressure_of_volume(ev.x[self.offset[SUPPLIES]], self.par)}
+
+    def load(self, ev):
+        return max([self.par["p_tank"]] + [ev.input(self, f"p_LS[{k}]") for k in range(1, self.inst.size + 1)])
+
+    def flows(self, ev):
+        """(p_s, eps, Q_pump, Q_relief, Q_consumers) at the state and the consumers' flows."""
+        p = ev.core(self)["p_s"]
+        eps, qp, qr = sup.flows(p, self.par, self.load(ev))
+        return p, eps, qp, qr, sum(ev.input(self, f"Q[{k}]") for k in range(1, self.inst.size + 1))
+
+    def rates(self, ev):
+        p, _, qp, qr, qc = self.flows(ev)
+        dp = p - self.par["p_tank"]
+        return {SUPPLIES: [qp - qr - qc, qp, qr, qc, dp * qp, dp * qr, dp * qc]}
+
+    def outputs(self, ev):
+        p, eps, qp, qr, qc = self.flows(ev)
+        out = {"p_s": p, "eps": eps, "Q_pump": qp, "Q_relief": qr, "Q_consumers": qc,
+               "P_pump": (p - self.par["p_tank"]) * qp, "E_stored": sup.stored_energy(p, self.par)}
+        out.update({var: ev.x[i] for var, i in self.state_index.items()})
         return out
 
 
 UNIT_CLASSES = {cls.model: cls for cls in (MechanismUnit, CylinderUnit, ValveProgramUnit, TrajectoryUnit,
-                                           ControllerUnit)}
+                                           ControllerUnit, SupplyUnit)}
 
 
 class Evaluation:
@@ -452,7 +526,8 @@ class Evaluation:
 
 class MonolithicModel:
     """Every instance of the scenario as one ODE x' = f(t, x): x = (q, q' of every Mechanism; p1, p2 of every
-    cylinder; the spool states; the controllers' integrals), each unit's states in the order of the scenario."""
+    cylinder; the spool states; the controllers' integrals; each supply's stored volume and quadratures), each
+    unit's states in the order of the scenario."""
 
     def __init__(self, scenario):
         self.scenario, self.path = scenario, scenario.path
@@ -460,7 +535,7 @@ class MonolithicModel:
         self.feeds = {name: {} for name in self.units}
         for c in scenario.connections:
             var = scenario.instances[c.dst[0]].variables[c.dst[1]]
-            if not var.spec.optional:  # the interface-model inputs model a step, which this model does not have
+            if not var.spec.interface:  # the interface-model inputs model a step, which this model does not have
                 self.feeds[c.dst[0]][c.dst[1]] = (self.units[c.src[0]], c.src[1])
         self.fixed = {name: inst.values() for name, inst in scenario.instances.items()}
         self.breaks = {b for unit in self.units.values() for b in unit.breaks}

@@ -412,10 +412,14 @@ def _connections(chk, conns, instances):
     return connections
 
 
-def _record(chk, rec, instances):
+def _record(chk, rec, instances, connections):
+    """The recorded variables: the [record] list, or every real output (a port's outputs, such as a cylinder's
+    supply port, where that port's input is connected)."""
     if rec is None:
+        fed = {c.dst for c in connections}
         return [(n, v.name) for n, inst in instances.items() for v in inst.variables.values()
-                if v.causality == "output" and v.type == "Real"]
+                if v.causality == "output" and v.type == "Real"
+                and (getattr(v.spec, "record_with", None) is None or (n, v.spec.record_with) in fed)]
     rec = chk.table(rec, "record")
     chk.keys(rec, {"variables"}, "record")
     names = rec.get("variables", [])
@@ -455,7 +459,7 @@ def load_scenario(path: str | Path, step: float | None = None, stop_time: float 
         if not isinstance(order, list) or sorted(order) != sorted(instances):
             chk.fail("simulation.order", f"must list every instance once: {', '.join(instances)}")
         settings.order = order
-    record = _record(chk, data.get("record", None), instances)
+    record = _record(chk, data.get("record", None), instances, connections)
     reference = chk.table(data.get("reference", {}), "reference")
     chk.keys(reference, REFERENCE_KEYS, "reference")
     if "rtol" in reference:

@@ -45,7 +45,7 @@ class Execution:
         if progress is not None:
             self.observers.append(Progress(progress, st.start_time, st.stop_time))
         self.control = AdaptiveStep(st, self.energy) if st.adaptive else FixedGrid(st)
-        self.correction = EnergyCorrection(system.scenario, self.energy.bonds) if st.energy_correction else None
+        self.correction = EnergyCorrection(system.scenario, self.energy.joints) if st.energy_correction else None
         if self.correction:
             system.manipulators.append(self.correction)
         self.steps = self.iterations = self.unconverged = self.reduced = 0
@@ -117,11 +117,17 @@ class Execution:
         self.reduced += result.order is not None and result.order < self.settings.extrapolation
         if self.correction is not None:
             self.correction.observe(residual)
-        self.energy.add(residual)
+        self.energy.add(residual, system.history.latest, values, result.held, h)
         system.history.push(values, t + h)
         for observer in self.observers:
             observer.accepted(system, t + h)
         return True
+
+    def supply_stats(self):
+        """The supply-consumer bonds' share of the energy residual and the energy they carried, where there are."""
+        if len(self.energy.bonds) == len(self.energy.joints):
+            return {}
+        return {"supply_energy_residual": self.energy.supply_total, "supply_energy_carried": self.energy.supply_carried}
 
     def communicated(self, t):
         for observer in self.observers:
@@ -135,6 +141,7 @@ class Execution:
                  "iterations": self.iterations, "unconverged_steps": self.unconverged,
                  "reduced_order_steps": self.reduced,
                  "rejected_steps": getattr(self.control, "rejected", 0), "energy_residual": self.energy.total,
+                 **self.supply_stats(),
                  "wall_time": wall, "fmu_time": fmu_time, "master_time": wall - fmu_time, "error": error,
                  "interrupted": interrupted}
         return Results(np.array(rec.times), rec.names, np.array(rec.rows), stats, complete=error is None)

@@ -13,8 +13,8 @@ class EnergyCorrection:
         self.receiver = [scenario.connections[e].dst[0] for e, _ in bonds]
 
     def observe(self, residual):
-        """The residuals of the step just accepted, taken back in the next."""
-        self.pending = residual.copy()
+        """The residuals of the step just accepted (of its bonds, the first ones), taken back in the next."""
+        self.pending = residual[:len(self.bonds)].copy()
 
     def adjust(self, name, held, h):
         for b, (e, f) in enumerate(self.bonds):

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from .topology import power_bonds
+from .topology import power_bonds, supply_bonds
 
 
 class Observer:
@@ -62,11 +62,14 @@ def bond_residuals(bonds, start, end, held, h):
 
 
 class EnergyMonitor(Observer):
-    """The energy residual at the power bonds (cylinder torque x joint rate): per step and in total."""
+    """The energy residual at the power bonds, per step and in total: the cylinder-joint bonds (torque x joint
+    rate) first, then the supply-consumer bonds (supply pressure x supply-port flow), whose share of the total
+    and the energy they carried are kept apart as well."""
 
     def __init__(self, scenario):
-        self.bonds = power_bonds(scenario)
-        self.total = 0.0
+        self.joints = power_bonds(scenario)
+        self.bonds = self.joints + supply_bonds(scenario)
+        self.total = self.supply_total = self.supply_carried = 0.0
 
     def measure(self, start, end, held, h):
         """Each bond's residual over a step from start to end values, the inputs held at held."""
@@ -79,8 +82,12 @@ class EnergyMonitor(Observer):
         carried = sum(abs(held[e] * 0.5 * (start[f] + end[f]) * h) for e, f in self.bonds)
         return float(np.sum(np.abs(residual)) / (rtol * carried + 1e-12))
 
-    def add(self, residual):
+    def add(self, residual, start=None, end=None, held=None, h=0.0):
         self.total += float(np.sum(residual))
+        n = len(self.joints)
+        if len(self.bonds) > n:
+            self.supply_total += float(np.sum(residual[n:]))
+            self.supply_carried += sum(abs(held[e] * 0.5 * (start[f] + end[f]) * h) for e, f in self.bonds[n:])
 
 
 class Diverged(Exception):

@@ -45,3 +45,16 @@ def power_bonds(scenario):
                 if f.src[0] == c.dst[0] and f.src[1] == "qd" + c.dst[1][1:]:
                     bonds.append((i, flow))
     return bonds
+
+
+def supply_bonds(scenario):
+    """(effort connection, flow connection) for each consumer on a supply: S.p_s -> Gk.p_s, Gk.Q_supply -> S.Q[j]."""
+    into = {c.dst: i for i, c in enumerate(scenario.connections)}
+    bonds = []
+    for i, c in enumerate(scenario.connections):
+        if scenario.instances[c.src[0]].model == "HydraulicSupply" and c.src[1] == "p_s" and c.dst[1] == "p_s":
+            for var in scenario.instances[c.src[0]].variables:
+                flow = into.get((c.src[0], var)) if var.startswith("Q[") else None
+                if flow is not None and scenario.connections[flow].src == (c.dst[0], "Q_supply"):
+                    bonds.append((i, flow))
+    return bonds

@@ -6,7 +6,7 @@ Standard library only: bundled into every FMU (as hydrocosim_fmu_core.models).
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from . import cylinder, joint_controller, joint_trajectory, mechanism, valve_program
+from . import cylinder, joint_controller, joint_trajectory, mechanism, supply, valve_program
 from .units import UNITS  # noqa: F401
 from .variables import TABLE_SIZE, Var  # noqa: F401
 
@@ -52,6 +52,9 @@ MODELS = {spec.name: spec for spec in (
               joint_trajectory.problems, "table_t", 3),
     ModelSpec("JointPositionController", "joint_position_controller.py", joint_controller.variables,
               "PID with feed-forward: joint targets to valve openings", "channels", "n_channels", default_size=3),
+    ModelSpec("HydraulicSupply", "hydraulic_supply.py", supply.variables,
+              "a flow-limited pump, relief valve and supply line feeding n consumers", "channels", "n_channels",
+              supply.problems, default_size=3),
 )}
 
 

@@ -14,7 +14,7 @@ MU_RANGE = (lambda v: v > 0, 1.0, "a number in (0, 1]")
 # the cylinder parameters that switch an effect beyond the paper on when not 0 (the others are coefficients)
 SWITCHES = ("end_stops", "V_dead", "b_visc", "F_coulomb", "F_static", "G_int", "G_ext1", "G_ext2",
                      "V_line1", "V_line2", "E_line", "air_fraction", "p_relief1", "p_relief2", "cavitation",
-                     "p_transition", "Re_crit", "valve_order", "u_sat", "overlap", "Q_rated")
+                     "p_transition", "Re_crit", "valve_order", "u_sat", "overlap", "Q_rated", "check_valve")
 
 
 def feature_variables():
@@ -101,7 +101,7 @@ def _valve_variables():
 
 def variables(size=None):
     """HydraulicCylinder: one valve-controlled cylinder G_k (defaults: the paper's example, G1)."""
-    return _paper_variables() + feature_variables() + _port_variables()
+    return _paper_variables() + feature_variables() + _port_variables() + supply_port_variables()
 
 
 def _paper_variables():
@@ -137,10 +137,10 @@ def _port_variables():
         Var("qd", "input", "rad/s", "joint rate dq_k/dt"),
         Var("u", "input", "m2", "signed valve opening: > 0 supply to piston chamber, < 0 to rod chamber"),
         Var("qdd_free", "input", "rad/s2", "joint acceleration without this actuator's force, for the joint "
-            "model across a step", optional=True),
+            "model across a step", optional=True, interface=True),
         Var("Minv", "input", "rad/(N.m.s2)", "joint compliance dqdd/dQ; > 0: within a step the joint moves "
             "as qdd_free + Minv Q from the q, qd given at the step start, 0: q and qd are held",
-            check=NONNEGATIVE, optional=True),
+            check=NONNEGATIVE, optional=True, interface=True),
         Var("Q", "output", "N.m", "generalized driving force Q_k = N_k s'_k", depends=("q", "qd")),
         Var("N", "output", "N", "rod force N_k = p1 F1 - p2 F2 (+ N_stop - N_fric)", depends=("q", "qd")),
         Var("p1", "output", "Pa", "piston chamber pressure"),
@@ -166,6 +166,28 @@ def _port_variables():
         Var("Q_relief1", "output", "m3/s", "relief flow out of the piston chamber"),
         Var("Q_relief2", "output", "m3/s", "relief flow out of the rod chamber"),
     ]
+
+
+def supply_port_variables():
+    """The supply and tank ports beyond the paper's constant p_n: the supply pressure as an optional input (0,
+    unconnected: the parameter p_supply), the ports' flows, the load-sensing pressure and each valve edge's
+    throttling loss (outputs in the default record where p_s is connected)."""
+    edge = {"P1": "supply to piston chamber", "1T": "piston chamber to tank", "P2": "supply to rod chamber",
+            "2T": "rod chamber to tank"}
+    port = dict(record_with="p_s", depends=("u", "p_s"))
+    return [
+        Var("check_valve", "parameter", "1", "1: load-holding check valves in the supply edges: no flow from a "
+            "chamber back into the supply", 0, type="Integer", check=SWITCH),
+        Var("p_s", "input", "Pa", "supply pressure from a HydraulicSupply (0, unconnected: the parameter p_supply)",
+            check=NONNEGATIVE, optional=True),
+        Var("Q_supply", "output", "m3/s", "flow drawn from the supply port", **port),
+        Var("Q_tank", "output", "m3/s", "flow returned through the tank port", **port),
+        Var("p_LS", "output", "Pa", "load-sensing pressure: the chamber the valve feeds from supply, p_tank when "
+            "closed", **port),
+        Var("dQs_dps", "output", "m3/(s.Pa)", "interface conductance dQ_supply/dp_s, as far as the fed chamber "
+            "lets it act within a step", **port),
+    ] + [Var(f"P_loss_{e}", "output", "W", f"throttling loss of the valve edge {text}, dp q", **port)
+         for e, text in edge.items()]
 
 
 def problems(p):

@@ -38,11 +38,12 @@ def variables(n):
     out.append(Var("tolerance", par, "1", "relative error tolerance of the state integration", 1e-10, check=POSITIVE))
     out += [Var(f"Q[{k}]", "input", "N.m", f"generalized force on joint {k}") for k in range(1, n + 1)]
     out += [Var(f"K[{k}]", "input", "N.m/rad", f"stiffness dQ/dq of the actuator on joint {k}: within a step "
-                f"Q[{k}] acts as Q + K (q - q_start) + D (qd - qd_start)", optional=True) for k in range(1, n + 1)]
-    out += [Var(f"D[{k}]", "input", "N.m.s/rad", f"damping dQ/dqd of the actuator on joint {k}", optional=True)
+                f"Q[{k}] acts as Q + K (q - q_start) + D (qd - qd_start)", optional=True, interface=True)
             for k in range(1, n + 1)]
+    out += [Var(f"D[{k}]", "input", "N.m.s/rad", f"damping dQ/dqd of the actuator on joint {k}", optional=True,
+                interface=True) for k in range(1, n + 1)]
     out += [Var(f"dQdt[{k}]", "input", "N.m/s", f"rate of Q[{k}] at fixed q (within a step Q[{k}] acts as "
-                f"Q + dQdt (t - t_start) + K (q - q_start) + D (qd - qd_start))", optional=True)
+                f"Q + dQdt (t - t_start) + K (q - q_start) + D (qd - qd_start))", optional=True, interface=True)
             for k in range(1, n + 1)]
     out += [Var(f"q[{k}]", "output", "rad", f"angle of joint {k}") for k in range(1, n + 1)]
     out += [Var(f"qd[{k}]", "output", "rad/s", f"rate of joint {k}") for k in range(1, n + 1)]

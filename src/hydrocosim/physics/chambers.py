@@ -64,12 +64,15 @@ def _edge_flow(area, up, down, c, par):
 
 
 def edge_flows(x, p1, p2, par):
-    """(valve flow into chamber 1, into chamber 2): supply and tank edges of a 4/3 spool at opening x."""
+    """(valve flow into chamber 1, into chamber 2): supply and tank edges of a 4/3 spool at opening x; with the
+    load-holding check valve, no flow from a chamber back into the supply."""
     c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
     a_p1, a_1t, a_p2, a_2t = valve.edge_areas(x, par["overlap"])
     ps, pt = par["p_supply"], par["p_tank"]
-    return (_edge_flow(a_p1, ps, p1, c, par) - _edge_flow(a_1t, p1, pt, c, par),
-            _edge_flow(a_p2, ps, p2, c, par) - _edge_flow(a_2t, p2, pt, c, par))
+    q_p1, q_p2 = _edge_flow(a_p1, ps, p1, c, par), _edge_flow(a_p2, ps, p2, c, par)
+    if par["check_valve"]:
+        q_p1, q_p2 = max(q_p1, 0.0), max(q_p2, 0.0)
+    return q_p1 - _edge_flow(a_1t, p1, pt, c, par), q_p2 - _edge_flow(a_2t, p2, pt, c, par)
 
 
 def _all_flows(p1, p2, x, par):
@@ -138,6 +141,8 @@ def edge_flow_slopes(x, p1, p2, par):
     ps, pt = par["p_supply"], par["p_tank"]
     s_p1, s_1t = _edge_slopes(a_p1, ps, p1, c, par), _edge_slopes(a_1t, p1, pt, c, par)
     s_p2, s_2t = _edge_slopes(a_p2, ps, p2, c, par), _edge_slopes(a_2t, p2, pt, c, par)
+    if par["check_valve"]:  # a supply edge closed by its check valve: no flow, whatever p and x
+        s_p1, s_p2 = ((0.0, 0.0) if p1 > ps else s_p1), ((0.0, 0.0) if p2 > ps else s_p2)
     # dq/dp of q(A; up -> down) is -dq/d(up) for p = down and dq/d(up) for p = up; dA/dx = +-1 on an open edge
     return (-s_p1[0] - s_1t[0], -s_p2[0] - s_2t[0],
             s_p1[1] + s_1t[1], -s_p2[1] - s_2t[1])
@@ -187,3 +192,28 @@ def net_inflow_conductances(p, spool, u, par):
     gi = par["G_int"]
     return (abs(g1 - gi - par["G_ext1"] - fluid.relief_slope(p[0], par["p_relief1"], par["G_relief"])),
             abs(g2 - gi - par["G_ext2"] - fluid.relief_slope(p[1], par["p_relief2"], par["G_relief"])))
+
+
+# ---------------------------------------------------------------- the valve's supply and tank ports
+
+def edge_flow_parts(x, p1, p2, par):
+    """(q_P1, q_1T, q_P2, q_2T): each edge of edge_flows on its own, from its upstream to its downstream side."""
+    c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
+    a_p1, a_1t, a_p2, a_2t = valve.edge_areas(x, par["overlap"])
+    ps, pt = par["p_supply"], par["p_tank"]
+    q_p1, q_p2 = _edge_flow(a_p1, ps, p1, c, par), _edge_flow(a_p2, ps, p2, c, par)
+    if par["check_valve"]:
+        q_p1, q_p2 = max(q_p1, 0.0), max(q_p2, 0.0)
+    return q_p1, _edge_flow(a_1t, p1, pt, c, par), q_p2, _edge_flow(a_2t, p2, pt, c, par)
+
+
+def supply_edges(x, p1, p2, par):
+    """(P->1 open, P->2 open, dq_P1/dp_supply, dq_P2/dp_supply): the supply edges at opening x and how their
+    flows follow the supply pressure (eqs. 4, 5 regularized)."""
+    c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
+    a_p1, _, a_p2, _ = valve.edge_areas(x, par["overlap"])
+    ps = par["p_supply"]
+    g1, g2 = _edge_slopes(a_p1, ps, p1, c, par)[0], _edge_slopes(a_p2, ps, p2, c, par)[0]
+    if par["check_valve"]:
+        g1, g2 = (0.0 if p1 > ps else g1), (0.0 if p2 > ps else g2)
+    return a_p1 > 0.0, a_p2 > 0.0, g1, g2

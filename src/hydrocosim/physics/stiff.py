@@ -136,3 +136,53 @@ def integrate_stiff_fsal(f, y, h, atol, linearization, substep=None, project=Non
         if count > max_steps or dt < 1e-14 * h:
             raise ArithmeticError("stiff chamber integration did not converge")
     return y, dt, count
+
+
+def rosenbrock23_driven_step(f, y, h, column, f0):
+    """rosenbrock23_fsal_step for an autonomous system whose rates depend on y[0] alone (the rest are quadratures
+    driven by it), with the Jacobian's only column `column` = df/dy0: W = I - h d J is solved in closed form.
+    Returns (y_new, error estimate, f(y_new))."""
+    n, hd = len(y), h * _D
+    w0 = 1.0 - hd * column[0]
+    if w0 == 0.0:
+        raise ArithmeticError("singular iteration matrix")
+
+    def solve(r):
+        k0 = r[0] / w0
+        return [k0] + [r[i] + hd * column[i] * k0 for i in range(1, n)]
+    k1 = solve(f0)
+    f1 = f([y[i] + 0.5 * h * k1[i] for i in range(n)])
+    k2 = solve([f1[i] - k1[i] for i in range(n)])
+    k2 = [k2[i] + k1[i] for i in range(n)]
+    y_new = [y[i] + h * k2[i] for i in range(n)]
+    f2 = f(y_new)
+    k3 = solve([f2[i] - _E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) for i in range(n)])
+    return y_new, [h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]) for i in range(n)], f2
+
+
+def integrate_driven(f, column, y, h, atol, substep=None, max_steps=200000):
+    """integrate_stiff_fsal for y' = f(y) whose rates depend on y[0] alone (a stiff state and quadratures driven
+    by it; column(y) = df/dy0): the same L-stable method and step control, each substep solved in closed form.
+    A linear invariant of f (sum c_i f_i = 0) is kept to round-off. Returns (y, last substep, steps)."""
+    t, dt, count = 0.0, (h if substep is None else min(substep, h)), 0
+    fy = f(y)
+    col = None
+    n = len(y)
+    while h - t > 1e-15 * h:
+        dt = min(dt, h - t)
+        if col is None:
+            col = column(y)
+        y_new, err, f_new = rosenbrock23_driven_step(f, y, dt, col, fy)
+        e = max(abs(err[i]) / atol[i] for i in range(n))
+        if not math.isfinite(e):
+            e = 1e10
+        if e <= 1.0:
+            t += dt
+            count += 1
+            y, fy = y_new, f_new
+        else:
+            col = None
+        dt *= min(4.0, max(0.2, 0.9 * e ** (-1.0 / 3.0))) if e > 0.0 else 4.0
+        if count > max_steps or dt < 1e-14 * h:
+            raise ArithmeticError("stiff integration did not converge")
+    return y, dt, count

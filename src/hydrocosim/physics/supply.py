@@ -1,0 +1,192 @@
+"""A flow-limited supply beyond the paper's constant p_n (docs/beyond_paper.md, eqs. S1-S9): a pump of fixed or
+pressure-compensated variable displacement, optionally load sensing, a relief valve to tank, the supply line's
+compressible volume with an optional gas-charged accumulator, and what a valve's supply and tank ports pass.
+
+The line's state is the fluid stored in it since the start, S (m3): its pressure p follows from S (eq. S5),
+so that a run's fluid balance, pump = consumers + relief + S, is a linear invariant of the integration and
+holds to round-off. Energies are gauge, relative to the tank pressure the pump draws from.
+
+par is a mapping with the HydraulicSupply parameter names (see models.supply.variables).
+"""
+import math
+
+FIXED, COMPENSATED = 1, 2  # the pump's kinds: fixed displacement, pressure-compensated variable displacement
+# the supply's integrated state: the stored volume and, as quadratures of the same flows, the volumes and
+# energies of the pump, the relief valve and the consumers since the start
+STATE = ("S", "V_pump", "V_relief", "V_consumers", "E_pump", "E_relief", "E_consumers")
+
+
+def compensator_fraction(p, p_set, band):
+    """(S2) Displacement fraction of a compensator set at p_set: 1 below it, 0 at p_set + band, linear between."""
+    return min(1.0, max(0.0, (p_set + band - p) / band))
+
+
+def compensator_slope(p, p_set, band):
+    """d compensator_fraction/dp: -1/band between p_set and p_set + band, else 0."""
+    return -1.0 / band if p_set < p < p_set + band else 0.0
+
+
+def displacement_fraction(p, par, p_load):
+    """(S2, S3) eps: 1 for a fixed pump; else the pressure compensator's, or with load sensing the lesser of it
+    and the load-sensing control's, which is set at the highest load pressure plus the margin."""
+    if par["pump"] == FIXED:
+        return 1.0
+    eps = compensator_fraction(p, par["p_comp"], par["dp_band"])
+    if par["load_sensing"]:
+        eps = min(eps, compensator_fraction(p, p_load + par["margin"], par["dp_band"]))
+    return eps
+
+
+def displacement_slope(p, par, p_load):
+    """d displacement_fraction/dp (the slope of the control that sets it)."""
+    if par["pump"] == FIXED:
+        return 0.0
+    band, pc = par["dp_band"], par["p_comp"]
+    if par["load_sensing"] and compensator_fraction(p, p_load + par["margin"], band) < \
+            compensator_fraction(p, pc, band):
+        return compensator_slope(p, p_load + par["margin"], band)
+    return compensator_slope(p, pc, band)
+
+
+def pump_flow(eps, par):
+    """(S1) Q_p = eps D n eta_v: displacement per revolution times speed times volumetric efficiency."""
+    return eps * par["D_pump"] * par["n_pump"] * par["eta_v"]
+
+
+def relief_flow(p, par):
+    """(S4) Relief flow to tank, G_r (p - p_relief) above the cracking pressure, else 0."""
+    return par["G_relief"] * (p - par["p_relief"]) if p > par["p_relief"] else 0.0
+
+
+def relief_slope(p, par):
+    """d relief_flow/dp: G_r above the cracking pressure, else 0."""
+    return par["G_relief"] if p > par["p_relief"] else 0.0
+
+
+def accumulator_volume(p, par):
+    """(S6) Fluid in the gas-charged accumulator: V_acc (1 - (p0/p)^(1/kappa)) above the pre-charge p0, else 0."""
+    v0, p0 = par["V_acc"], par["p_precharge"]
+    if v0 <= 0.0 or p <= p0:
+        return 0.0
+    return v0 * -math.expm1(math.log(p0 / p) / par["kappa_acc"])
+
+
+def accumulator_compliance(p, par):
+    """d accumulator_volume/dp: V_acc (p0/p)^(1/kappa) / (kappa p) above the pre-charge, else 0."""
+    v0, p0, k = par["V_acc"], par["p_precharge"], par["kappa_acc"]
+    if v0 <= 0.0 or p <= p0:
+        return 0.0
+    return v0 * (p0 / p) ** (1.0 / k) / (k * p)
+
+
+def gas_energy(p, par):
+    """(S7) Work done on the accumulator's gas since the pre-charge: (p V_g - p0 V_acc)/(kappa - 1) with
+    V_g = V_acc (p0/p)^(1/kappa) (kappa = 1: p0 V_acc ln(p/p0)); 0 at or below the pre-charge."""
+    v0, p0, k = par["V_acc"], par["p_precharge"], par["kappa_acc"]
+    if v0 <= 0.0 or p <= p0:
+        return 0.0
+    x = math.log(p / p0)
+    if abs(k - 1.0) < 1e-6:
+        return p0 * v0 * x
+    return p0 * v0 * math.expm1(x * (1.0 - 1.0 / k)) / (k - 1.0)
+
+
+def stored_volume(p, par):
+    """(S5) Fluid stored in the line and the accumulator beyond the start: V_line (p - p0)/E + V_a(p) - V_a(p0)."""
+    p_start = par["p0"]
+    return par["V_line"] * (p - p_start) / par["E"] + accumulator_volume(p, par) - accumulator_volume(p_start, par)
+
+
+def compliance(p, par):
+    """(S5) C = dS/dp = V_line / E + dV_a/dp: the supply's compliance."""
+    return par["V_line"] / par["E"] + accumulator_compliance(p, par)
+
+
+def pressure_of_volume(s, par):
+    """p with stored_volume(p) = s (S5): the line's closed form without an accumulator, else Newton's method on
+    the increasing, concave stored_volume, safeguarded by bisection."""
+    p_start, c_line = par["p0"], par["V_line"] / par["E"]
+    p = p_start + s / c_line
+    if par["V_acc"] <= 0.0:
+        return p
+    # the accumulator only adds to the line's linear part, so the root lies between p_start and the linear guess
+    lo, hi = (p_start, p) if s >= 0.0 else (p, p_start)
+    for _ in range(200):
+        r = stored_volume(p, par) - s
+        if r == 0.0:
+            return p
+        if r > 0.0:
+            hi = p
+        else:
+            lo = p
+        new = p - r / compliance(p, par)
+        if not lo <= new <= hi:
+            new = 0.5 * (lo + hi)
+        if abs(new - p) <= 1e-15 * abs(p) or new in (lo, hi) and hi - lo <= 4e-16 * abs(p):
+            return new
+        p = new
+    return p
+
+
+def stored_energy(p, par):
+    """(S8) Gauge energy stored in the line and the accumulator since the start: the integral of (p - p_t) dS,
+    V_line ((p^2 - p0^2)/2 - p_t (p - p0))/E + the gas's work - p_t (V_a(p) - V_a(p0))."""
+    p_start, pt = par["p0"], par["p_tank"]
+    line = par["V_line"] / par["E"] * (0.5 * (p - p_start) * (p + p_start) - pt * (p - p_start))
+    acc = gas_energy(p, par) - gas_energy(p_start, par) - pt * (accumulator_volume(p, par) -
+                                                               accumulator_volume(p_start, par))
+    return line + acc
+
+
+def flows(p, par, p_load):
+    """(eps, Q_pump, Q_relief) at supply pressure p with the highest load pressure p_load (S1-S4)."""
+    eps = displacement_fraction(p, par, p_load)
+    return eps, pump_flow(eps, par), relief_flow(p, par)
+
+
+def state_rates(y, par, p_load, q0, g, p_start):
+    """(S9) d/dt of STATE: dS/dt = Q_p - Q_r - Q_c and the quadratures of the volumes and gauge powers, with the
+    consumers' flow modelled across the step as Q_c = q0 + g (p - p_start)."""
+    p = pressure_of_volume(y[0], par)
+    _, qp, qr = flows(p, par, p_load)
+    qc = q0 + g * (p - p_start)
+    dp = p - par["p_tank"]
+    return [qp - qr - qc, qp, qr, qc, dp * qp, dp * qr, dp * qc]
+
+
+def state_column(y, par, p_load, q0, g, p_start):
+    """d state_rates/dS, the only column of its Jacobian: the stored volume alone drives the rates (through p,
+    dp/dS = 1/C)."""
+    p = pressure_of_volume(y[0], par)
+    _, qp, qr = flows(p, par, p_load)
+    dqp = pump_flow(displacement_slope(p, par, p_load), par)
+    dqr = relief_slope(p, par)
+    qc, dp, c = q0 + g * (p - p_start), p - par["p_tank"], compliance(p, par)
+    return [(dqp - dqr - g) / c, dqp / c, dqr / c, g / c, (qp + dp * dqp) / c, (qr + dp * dqr) / c, (qc + dp * g) / c]
+
+
+def regulation_conductance(p, par, p_load):
+    """-d(Q_p - Q_r)/dp: how strongly the pump's control and the relief valve hold the supply pressure."""
+    return relief_slope(p, par) - pump_flow(displacement_slope(p, par, p_load), par)
+
+
+# ---------------------------------------------------------------- a consumer's supply and tank ports
+
+def port_outputs(q_p1, q_1t, q_p2, q_2t, p1, p2, ps, pt):
+    """(Q_supply, Q_tank, P_loss_P1, P_loss_1T, P_loss_P2, P_loss_2T) of a 4/3 valve from its four edge flows:
+    the supply-port and tank-port flows and each edge's throttling loss, dp q >= 0 (the orifice law's sign)."""
+    return (q_p1 + q_p2, q_1t + q_2t, (ps - p1) * q_p1, (p1 - pt) * q_1t, (ps - p2) * q_p2, (p2 - pt) * q_2t)
+
+
+def paper_edge_flows(u, qv1, qv2):
+    """(q_P1, q_1T, q_P2, q_2T) of the paper's valve (eqs. 4-5) from its net chamber inflows: u >= 0 opens
+    supply to chamber 1 and chamber 2 to tank, u < 0 the reverse."""
+    return (qv1, 0.0, 0.0, -qv2) if u >= 0.0 else (0.0, -qv1, qv2, 0.0)
+
+
+def load_pressure(p1_fed, p2_fed, p1, p2, pt):
+    """The load-sensing pressure of a valve: the highest pressure of the chambers its supply edges feed, tank
+    pressure when they are closed."""
+    if p1_fed and p2_fed:
+        return max(p1, p2)
+    return p1 if p1_fed else p2 if p2_fed else pt
