@@ -3,11 +3,13 @@
 
     python benchmarks/bench_sweep.py [--cases 8] [--stop 1.0] [--quick]
 
-Prints a Markdown table: cases per minute, the ratio, per-case cost and the cost model for N machines.
+Prints a Markdown table: cases per minute, the ratio, per-case cost (also the median case's own wall time per
+simulated second) and the cost model for N machines.
 """
 import argparse
 import os
 import platform
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -21,6 +23,25 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def noop(x):
     return x
+
+
+def scheduler_costs(workers=2, tasks=500):
+    """(the scheduler's overhead per task, s; a LocalCluster's start, s)."""
+    client, cluster = connect(workers=workers)
+    try:
+        client.submit(noop, 0).result()  # warm
+        t0 = time.perf_counter()
+        client.gather(client.map(noop, range(tasks), pure=False))
+        per_task = (time.perf_counter() - t0) / tasks
+    finally:
+        client.close()
+        cluster.close()
+    t0 = time.perf_counter()
+    client, cluster = connect(workers=workers)
+    startup = time.perf_counter() - t0
+    client.close()
+    cluster.close()
+    return per_task, startup
 
 
 def main():
@@ -57,22 +78,9 @@ dq1 = {{ variable = "arm.q[1]", reduce = "change" }}
         t_cluster = time.perf_counter() - t0
         assert all(r["status"] == "ok" for r in rows + serial)
         assert sorted(r["dq1"] for r in rows) == sorted(r["dq1"] for r in serial)
-        client, cluster = connect(workers=2)
-        try:
-            client.submit(noop, 0).result()  # warm
-            n = 500
-            t0 = time.perf_counter()
-            client.gather(client.map(noop, range(n), pure=False))
-            per_task = (time.perf_counter() - t0) / n
-        finally:
-            client.close()
-            cluster.close()
-        t0 = time.perf_counter()
-        c2, cl2 = connect(workers=2)
-        startup = time.perf_counter() - t0
-        c2.close()
-        cl2.close()
+        per_task, startup = scheduler_costs()
     per_case = t_serial / args.cases
+    median = statistics.median(r["wall_time"] for r in serial)
     print(f"Sweep throughput, {args.cases} cases of the seed scenario ({args.stop:g} s simulated, 1 ms, Gauss-Seidel "
           f"extrapolation 2), {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}\n")
     print("| run | wall time, s | cases per minute | ratio |")
@@ -80,7 +88,9 @@ dq1 = {{ variable = "arm.q[1]", reduce = "change" }}
     print(f"| serial, one process, FMUs loaded once | {t_serial:.1f} | {60 * args.cases / t_serial:.1f} | 1.00 |")
     print(f"| LocalCluster, 2 worker processes (cluster start included) | {t_cluster:.1f} | "
           f"{60 * args.cases / t_cluster:.1f} | {t_serial / t_cluster:.2f} |")
-    print(f"\nPer-case cost {per_case:.2f} s; scheduler overhead {1e3 * per_task:.2f} ms per task; LocalCluster start "
+    print(f"\nPer-case cost {per_case:.2f} s (the serial wall time / cases, the first case's FMU loading included); "
+          f"the median case's own wall time {median:.3f} s, **{median / args.stop:.3f} s per simulated second**; "
+          f"scheduler overhead {1e3 * per_task:.2f} ms per task; LocalCluster start "
           f"{startup:.1f} s. Cost model for W worker processes on N machines: wall ~ start + ceil(cases / (N W)) x "
           f"per-case cost + cases x overhead per task.")
 
