@@ -8,7 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-FIGURES = ("fig3_joint_angles_*.png", "fig4_pressures_*.png", "tracking.png", "tool_path_*.png")  # what a run writes
+FIGURES = ("fig3_joint_angles_*.png", "fig4_pressures_*.png", "tracking.png", "tool_path_*.png", "supply*.png")  # what a run writes
 
 
 def joint_angles_figure(results, mechanism, path, reference=None, paper=True):
@@ -94,6 +94,54 @@ def tip_path_figure(results, mechanism, path):
     return Path(path)
 
 
+def supply_figure(results, supply, consumers, path):
+    """A HydraulicSupply's pressure (top) and its pump flow against the consumers' demand (bottom): where the
+    demand exceeds what the pump delivers, the supply pressure falls and the pump saturates."""
+    t = results.time
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.2), sharex=True)
+    top.plot(t, np.asarray(results[f"{supply}.p_s"]) / 1e6, color="k", label="supply pressure p_s")
+    for name in consumers:
+        if f"{name}.p_LS" in results.names:
+            top.plot(t, np.asarray(results[f"{name}.p_LS"]) / 1e6, lw=0.8, label=f"load pressure {name}")
+    top.set_ylabel("pressure, MPa")
+    top.legend(fontsize=8, loc="best")
+    lpm = 6e4  # m3/s -> L/min
+    demand = np.asarray(results[f"{supply}.Q_consumers"]) * lpm
+    pump = np.asarray(results[f"{supply}.Q_pump"]) * lpm
+    relief = np.asarray(results[f"{supply}.Q_relief"]) if f"{supply}.Q_relief" in results.names else 0 * t
+    eps = np.asarray(results[f"{supply}.eps"]) if f"{supply}.eps" in results.names else 1 + 0 * t
+    # saturated: the pump at full displacement, nothing over the relief valve: the demand takes all it delivers
+    saturated = (eps >= 1.0) & (relief <= 0.0) & (demand > 0.5 * pump)
+    for ax in (top, bottom):
+        ax.fill_between(t, 0, 1, where=saturated, color="tab:red", alpha=0.12, transform=ax.get_xaxis_transform(),
+                        label="pump saturated" if ax is bottom else None)
+    bottom.plot(t, demand, color="tab:red", lw=1.0, label="demand: consumers' supply-port flow")
+    bottom.plot(t, pump, color="k", label="pump flow")
+    bottom.plot(t, relief * lpm, color="tab:blue", lw=0.8, label="relief valve flow")
+    bottom.set_ylabel("flow, L/min")
+    bottom.set_xlabel("t, s")
+    bottom.legend(fontsize=8, loc="best")
+    for ax in (top, bottom):
+        ax.grid(True, alpha=0.3)
+    top.set_title(f"Supply {supply}: pressure, and the pump's flow against the demand")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return Path(path)
+
+
+def supply_figures(results, scenario, out_dir):
+    """supply.png (supply_<name>.png with several) for each HydraulicSupply whose outputs were recorded."""
+    supplies = [i.name for i in scenario.instances.values() if i.model == "HydraulicSupply"
+                and all(f"{i.name}.{v}" in results.names for v in ("p_s", "Q_pump", "Q_consumers"))]
+    paths = []
+    for name in supplies:
+        consumers = sorted({c.dst[0] for c in scenario.connections if c.src == (name, "p_s")})
+        file = "supply.png" if len(supplies) == 1 else f"supply_{name}.png"
+        paths.append(supply_figure(results, name, consumers, Path(out_dir) / file))
+    return paths
+
+
 def papers_example(scenario):
     """Whether the scenario is the paper's example: its Mechanisms have the declared link data (the paper's)."""
     mechanisms = [i for i in scenario.instances.values() if i.model == "Mechanism"]
@@ -134,4 +182,4 @@ def scenario_figures(results, scenario, out_dir, reference=None):
             working = 1 if np.sum(u) >= 0 else 2
             paths.append(pressures_figure(results, inst.name, out_dir / f"fig4_pressures_{inst.name}.png", working,
                                           paper))
-    return paths
+    return paths + supply_figures(results, scenario, out_dir)
