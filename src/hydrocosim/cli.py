@@ -206,6 +206,9 @@ def cmd_run(args):
         for fig in scenario_figures(results, scenario, out):
             print(f"wrote {fig}")
     _print_stats(results.stats)
+    from .energy import supply_report
+    for line in supply_report(results, scenario):
+        print(line)
     return _compare_run(args, scenario, out) if args.compare else 0
 
 

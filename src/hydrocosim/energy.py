@@ -100,3 +100,42 @@ def supply_balance(results, scenario):
     spent = terms["relief valve"] + terms["stored in the supply line"] + work + \
         sum(sum(c.values()) for c in consumers.values())
     return {**terms, "consumers": consumers, "work on the mechanism": work, "residual": terms["pump"] - spent}
+
+
+SUPPLY_COLUMNS = ("E_pump", "E_relief", "E_stored")
+CONSUMER_COLUMNS = ("p1", "p2", "vol1", "vol2", "s", "sd", "N_fric", "N_stop", "Q_leak", "Q_relief1", "Q_relief2",
+                    "P_loss_P1", "P_loss_1T", "P_loss_P2", "P_loss_2T")
+
+
+def supply_missing(results, scenario):
+    """The recorded columns supply_balance needs and the results lack (none: it can be computed)."""
+    need = []
+    for inst in scenario.instances.values():
+        if inst.model == "HydraulicSupply":
+            need += [f"{inst.name}.{v}" for v in SUPPLY_COLUMNS]
+            fed = {c.dst[0] for c in scenario.connections if c.src == (inst.name, "p_s")}
+            need += [f"{name}.{v}" for name in sorted(fed) for v in CONSUMER_COLUMNS]
+        elif inst.model == "Mechanism":
+            need += [f"{inst.name}.E_kin"] + [f"{inst.name}.q[{k}]" for k in range(1, inst.size + 1)]
+    return [name for name in need if name not in results.names]
+
+
+def supply_report(results, scenario):
+    """The lines `hydrocosim run` prints for a run on HydraulicSupply units: the pump's energy and where it went,
+    each term in J and in % of the pump's, and the residual; [] without a supply."""
+    if not any(inst.model == "HydraulicSupply" for inst in scenario.instances.values()):
+        return []
+    missing = supply_missing(results, scenario)
+    if missing:
+        return [f"energy balance of the supply: not computed, not recorded: {', '.join(missing[:4])}"
+                + (f" and {len(missing) - 4} more" if len(missing) > 4 else "")]
+    b = supply_balance(results, scenario)
+    pump = b["pump"]
+    pct = lambda x: f"{x + 0.0:.4g} J ({100 * x / pump + 0.0:.3g} %)" if pump else f"{x + 0.0:.4g} J"  # noqa: E731
+    lines = [f"energy balance of the supply: pump {pump:.4g} J = relief valve {pct(b['relief valve'])} + stored "
+             f"in the line {pct(b['stored in the supply line'])} + work on the mechanism "
+             f"{pct(b['work on the mechanism'])} + the consumers':"]
+    for name, terms in b["consumers"].items():
+        lines.append(f"  {name}: " + ", ".join(f"{k} {pct(v)}" for k, v in terms.items()))
+    lines.append(f"  residual {pct(b['residual'])}")
+    return lines
