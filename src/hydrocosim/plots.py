@@ -8,7 +8,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-FIGURES = ("fig3_joint_angles_*.png", "fig4_pressures_*.png", "tracking.png", "tool_path_*.png", "supply*.png")  # what a run writes
+# what a run writes
+FIGURES = ("fig3_joint_angles_*.png", "fig4_pressures_*.png", "tracking.png", "tool_path_*.png", "supply*.png")
 
 
 def joint_angles_figure(results, mechanism, path, reference=None, paper=True):

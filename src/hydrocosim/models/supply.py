@@ -91,8 +91,12 @@ def variables(n):
 
 
 def problems(p):
-    """(name, allowed) problems of a HydraulicSupply's parameters taken together."""
-    out = []
+    """(name, allowed) problems of a HydraulicSupply's parameters: each on its own (the FMU checks them here, at
+    fmi2ExitInitializationMode, as the scenario loader does when it reads them), then taken together."""
+    out = [(var.name, var.violation(p[var.name])) for var in variables(0) if var.causality == "parameter"]
+    out = [(name, allowed) for name, allowed in out if allowed]
+    if out:
+        return out
     if not p["p_tank"] < p["p_relief"]:
         out.append(("p_tank", f"below p_relief = {p['p_relief']:g} Pa"))
     if p["pump"] == COMPENSATED and not p["p_comp"] < p["p_relief"]:
