@@ -9,7 +9,8 @@ These hosts step every unit from the same communication point with its inputs he
 (fixed-step Jacobi, zero-order hold); libcosim and SSP runners read outputs right after the step, the
 container passes them on in feedthrough order. An export therefore takes those semantics itself, says so
 in one line (ExportPlan.note), and where the scenario has cylinder-joint power bonds connects the interface
-models across them, which make held-input coupling stable on this stiff system.
+models across them (and across the supply-consumer bonds of a HydraulicSupply: each consumer's dQs_dps to the
+supply's G[j]), which make held-input coupling stable on this stiff system.
 """
 import dataclasses
 import shutil
@@ -22,7 +23,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from .build import DEFAULT_FMU_DIR, fmu_paths
 from .errors import InputError
-from .master.topology import power_bonds, propagation_levels
+from .master.topology import power_bonds, propagation_levels, supply_bonds
 from .scenario import Connection
 
 # the host of each target and what its master does at a communication point
@@ -34,8 +35,9 @@ INTERFACE_MODELS = ((("dQ_dq", "K[{j}]"), ("dQ_dqd", "D[{j}]"), ("dQ_dt", "dQdt[
 
 
 def interface_connections(scenario):
-    """The connections that add the interface models across every cylinder-joint power bond, where the
-    input they feed is neither connected nor set."""
+    """The connections that add the interface models across every cylinder-joint power bond and every
+    supply-consumer bond (the consumer's conductance dQs_dps to the supply's G[j]), where the input they feed
+    is neither connected nor set."""
     taken = {c.dst for c in scenario.connections} | {(i.name, k) for i in scenario.instances.values() for k in i.inputs}
     out = []
     for effort, _ in power_bonds(scenario):
@@ -44,10 +46,20 @@ def interface_connections(scenario):
         to_arm, to_cyl = INTERFACE_MODELS
         pairs = [((cyl, o), (arm, i.format(j=j))) for o, i in to_arm] + \
                 [((arm, o.format(j=j)), (cyl, i)) for o, i in to_cyl]
-        for src, dst in pairs:
-            known = src[1] in scenario.instances[src[0]].variables and dst[1] in scenario.instances[dst[0]].variables
-            if known and dst not in taken:
-                out.append(Connection(src, dst))
+        out += _untaken(scenario, pairs, taken)
+    for effort, flow in supply_bonds(scenario):  # a consumer's dQ_supply/dp_s to the supply's conductance input
+        cyl, port = scenario.connections[effort].dst[0], scenario.connections[flow].dst
+        out += _untaken(scenario, [((cyl, "dQs_dps"), (port[0], "G" + port[1][len("Q"):]))], taken)
+    return out
+
+
+def _untaken(scenario, pairs, taken):
+    """The connections of pairs whose ends both exist and whose input is neither connected nor set."""
+    out = []
+    for src, dst in pairs:
+        known = src[1] in scenario.instances[src[0]].variables and dst[1] in scenario.instances[dst[0]].variables
+        if known and dst not in taken:
+            out.append(Connection(src, dst))
     return out
 
 
@@ -75,8 +87,10 @@ def plan_export(scenario, target, interface_models=True):
     if dropped:
         note += f"; not exported: {', '.join(dropped)}"
     bonds = len(power_bonds(scenario))
+    fed = len(supply_bonds(scenario))
     if added:
-        note += f"; interface models connected across {bonds} cylinder-joint bond(s) ({len(added)} connections; " \
+        where = f"{bonds} cylinder-joint bond(s)" + (f" and {fed} supply-consumer bond(s)" if fed else "")
+        note += f"; interface models connected across {where} ({len(added)} connections; " \
                 f"--no-interface-models leaves them out)"
     elif bonds and not interface_models:
         note += "; no interface models: held-input coupling of the bonds may diverge (see docs/exports.md)"
