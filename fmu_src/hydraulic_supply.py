@@ -77,7 +77,9 @@ class HydraulicSupply(Slave):
             return "supply line state is not finite"
         p = sup.pressure_of_volume(y[0], par)
         if not p > 0.0:
-            return (f"the supply pressure falls to {p:.6g} Pa within the step: the consumers' held flows "
-                    f"({args[2]:.6g} m3/s) empty the line; connect their conductances G[k] or take a smaller step")
+            advice = "take a smaller step" if args[3] > 0.0 else \
+                "connect their conductances G[k] or take a smaller step"
+            return (f"the supply pressure falls to {p:.6g} Pa within the step: the consumers' flows "
+                    f"({args[2]:.6g} m3/s at the step start) empty the line; {advice}")
         self.y, self.substep = y, substep
         return None

@@ -12,16 +12,21 @@ from hydrocosim.scenario import load_scenario
 # (scenario, max |q - q_ref| per joint over the run, rad; measured 0.0074/0.016/0.032 and 0.020/0.011/0.0085)
 CASES = [("excavator_dig_cycle.toml", (0.015, 0.03, 0.06)), ("forestry_crane_lift.toml", (0.04, 0.02, 0.015))]
 IDS = [c[0].split(".")[0] for c in CASES]
+# the settled behaviour also on a flow-limited pump (docs/supply.md): the same arm and controller, 14 s runs
+SETTLING = [c[0] for c in CASES] + ["excavator_dig_cycle_fixed_pump.toml", "excavator_dig_cycle_load_sensing.toml"]
 
 # After the last move (the trajectory's second-to-last point: 9.5 s and 8.5 s; the runs end 1.5 s later), over
 # the last second of the run. Measured in both scenarios, with the bound and its margin:
 SETTLED_ERROR = 3e-3       # rad, |q - q_ref|: measured at most 1.7e-3 (the overlap's band overlap / Kp, 1.3 to
-#                            1.8 mrad, where the valve closes; the slew 0.75e-3 and still closing in on its target)
+#                            1.8 mrad, where the valve closes; the slew 0.75e-3 and still closing in on its target;
+#                            on the load-sensing pump 2.0e-3, the arm)
 SETTLED_PRESSURE_PTP = 2e5  # Pa, each chamber's peak-to-peak: measured at most 0.067 MPa (the slew, its pressures
 #                            still easing as its integrator closes in); 1 % of the 20 MPa supply. Before this tuning
 #                            the crane's slew switched between 0.5 and 20 MPa at about 1 Hz (19.5 MPa peak-to-peak),
-#                            the excavator's bucket between 0 and 28 MPa.
-SETTLED_U_PTP = 0.01       # x u_max, each valve command's peak-to-peak: measured at most 0.0011 u_max
+#                            the excavator's bucket between 0 and 28 MPa. On the load-sensing pump the boom's
+#                            rod chamber still eases by 0.13 MPa over the last second (the fixed pump: 0.045).
+SETTLED_U_PTP = 0.01       # x u_max, each valve command's peak-to-peak: measured at most 0.0011 u_max (0.0043 on
+#                            the load-sensing pump)
 SETTLED_SIGN_CHANGES = 1   # of each valve command: measured 0; a limit cycle at 1 Hz (the slew's) makes 2 and more
 LAST = 1.0                 # s
 
@@ -69,7 +74,7 @@ def test_example_scenario_tracks_its_targets_within_the_limits(example_run, name
             assert pressure.max() < min(p("p_relief1"), p("p_relief2")), (inst.name, chamber, pressure.max())
 
 
-@pytest.mark.parametrize("name", [c[0] for c in CASES], ids=IDS)
+@pytest.mark.parametrize("name", SETTLING, ids=[n.split(".")[0] for n in SETTLING])
 def test_example_scenario_settles_after_its_last_move(example_run, name):
     """After the last move every joint rests within a few milliradians of its target, every chamber pressure
     stays put between tank and supply pressure, and no valve command oscillates: no limit cycle."""

@@ -179,12 +179,19 @@ def test_bad_supply_parameters_are_refused_by_the_fmu(supply_fmu, key, value):
     assert info.value.status == 3 and "fmi2ExitInitializationMode" in text and f"parameter {key} must be" in text, text
 
 
-def test_co_simulation_agrees_with_the_monolithic_reference(fmu_dir):
-    """The fixed-pump excavator over 0-1.6 s (the pump saturates at 1.1 s): the co-simulation at 1 ms (first
-    order, zero-order hold) against the reference with the supply as a unit of its ODE."""
+def joint_error(res, ref):
+    """max abs(q - q_reference) over the joints at the reference's sample times that res has."""
+    keep = np.isin(np.round(res.time * 1e6), np.round(ref.time * 1e6))
+    pick = np.isin(np.round(ref.time * 1e6), np.round(res.time[keep] * 1e6))
+    return max(float(np.max(np.abs(res[f"arm.q[{k}]"][keep] - ref[f"arm.q[{k}]"][pick]))) for k in (1, 2, 3))
+
+
+def test_co_simulation_agrees_with_the_monolithic_reference_to_first_order(fmu_dir):
+    """The fixed-pump excavator over 0-1.6 s (the pump saturates at 1.1 s): the co-simulation at 1 ms (zero-order
+    hold) against the reference with the supply as a unit of its ODE, and the error halving with the step."""
     sc = load_scenario(FIXED, stop_time=1.6)
     res, ref = co_simulate(sc, fmu_dir=fmu_dir), solve_reference(sc)
-    dq = max(float(np.max(np.abs(res[f"arm.q[{k}]"] - ref[f"arm.q[{k}]"]))) for k in (1, 2, 3))
+    dq = joint_error(res, ref)
     dps = float(np.max(np.abs(res["supply.p_s"] - ref["supply.p_s"])))
     dp = max(float(np.max(np.abs(res[f"{c}.{x}"] - ref[f"{c}.{x}"]))) for c in ("boom", "stick", "bucket")
              for x in ("p1", "p2"))
@@ -192,3 +199,5 @@ def test_co_simulation_agrees_with_the_monolithic_reference(fmu_dir):
     assert dps < 1e4, dps  # Pa; measured 5.1e3 (of 1.8 to 31 MPa)
     assert dp < 7e4, dp  # Pa; measured 3.5e4
     assert np.ptp(ref["supply.p_s"]) > 2e7  # the span saw the supply fall from the relief pressure
+    coarse = joint_error(co_simulate(load_scenario(FIXED, stop_time=1.6, step=2e-3), fmu_dir=fmu_dir), ref)
+    assert 1.7 < coarse / dq < 2.4, (coarse, dq)  # first order: measured 2.02 (0.5 ms: 1.98; docs/supply.md)
