@@ -109,8 +109,8 @@ def supply_figure(results, supply, consumers, path):
     lpm = 6e4  # m3/s -> L/min
     demand = np.asarray(results[f"{supply}.Q_consumers"]) * lpm
     pump = np.asarray(results[f"{supply}.Q_pump"]) * lpm
-    relief = np.asarray(results[f"{supply}.Q_relief"]) if f"{supply}.Q_relief" in results.names else 0 * t
-    eps = np.asarray(results[f"{supply}.eps"]) if f"{supply}.eps" in results.names else 1 + 0 * t
+    relief = np.asarray(results[f"{supply}.Q_relief"]) if f"{supply}.Q_relief" in results.names else np.zeros_like(t)
+    eps = np.asarray(results[f"{supply}.eps"]) if f"{supply}.eps" in results.names else np.ones_like(t)
     # saturated: the pump at full displacement, nothing over the relief valve: the demand takes all it delivers
     saturated = (eps >= 1.0) & (relief <= 0.0) & (demand > 0.5 * pump)
     for ax in (top, bottom):
