@@ -17,6 +17,7 @@ from hydrocosim.cli import main
 from hydrocosim.energy import supply_balance
 from hydrocosim.master import co_simulate
 from hydrocosim.physics import chambers, valve
+from hydrocosim.plots import motion_demand
 from hydrocosim.reference import solve_reference
 from hydrocosim.results import read_csv
 from hydrocosim.scenario import load_scenario
@@ -138,6 +139,11 @@ def test_energy_balance_closes_within_one_percent(short_runs, name):
     reliefs, friction, end stops and the chambers' stored energy (energy.supply_balance)."""
     sc, res, out = short_runs[name]
     assert (out / "supply.png").stat().st_size > 10000
+    # the plot's demand: the commanded motion asks twice the pump's 220 L/min (measured 441 L/min at 1.76 s), and
+    # nothing before the arm starts at 1 s
+    need = motion_demand(res, sc, ["boom", "stick", "bucket"])
+    assert 1.5 * res["supply.Q_pump"].max() < need.max() < 3.0 * res["supply.Q_pump"].max()
+    assert np.all(need[res.time < 0.99] < 1e-12)  # m3/s; measured 2e-15 (the rate differentiated from q_ref)
     saturated = (res["supply.eps"] >= 1.0) & (res["supply.Q_relief"] == 0.0) & (res["supply.Q_consumers"] > 0.0)
     assert saturated.sum() > 500  # the span covers a saturated phase (measured: 1768 and 1316 samples of 3000)
     b = supply_balance(res, sc)

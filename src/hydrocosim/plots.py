@@ -95,9 +95,41 @@ def tip_path_figure(results, mechanism, path):
     return Path(path)
 
 
-def supply_figure(results, supply, consumers, path):
+def motion_demand(results, scenario, consumers):
+    """The flow the commanded motion needs from the supply: for each consumer cylinder whose joint follows a
+    controller's target, F1 v when the rod must extend at v = s'(q_ref) qd_ref (eq. 6), F2 |v| when it must
+    retract (the chamber its valve feeds). None unless every consumer is such a cylinder with its target
+    recorded (the target rate is differentiated from it where it is not recorded)."""
+    from .models import cylinder as cylinder_model
+    from .physics import kinematics as kin
+    feeds = {c.dst: c.src for c in scenario.connections}
+    targets = {}  # joint output -> (target column, target-rate column), through the controllers' channels
+    for inst in scenario.instances.values():
+        if inst.model == "JointPositionController":
+            for k in range(1, inst.size + 1):
+                names = [feeds.get((inst.name, f"{v}[{k}]")) for v in ("q", "q_ref", "qd_ref")]
+                if all(names):
+                    targets[names[0]] = tuple(f"{a}.{b}" for a, b in names[1:])
+    total = np.zeros(len(results.time))
+    for name in consumers:
+        inst = scenario.instances[name]
+        columns = targets.get(feeds.get((name, "q"))) if inst.model == "HydraulicCylinder" else None
+        if columns is None or columns[0] not in results.names:
+            return None
+        q_ref = np.asarray(results[columns[0]])  # the target rate as recorded, else from the target itself
+        qd_ref = np.asarray(results[columns[1]]) if columns[1] in results.names else np.gradient(q_ref, results.time)
+        p = inst.values()
+        a, L, b, d, c = cylinder_model.geometry(p)
+        for j, (q, qd) in enumerate(zip(q_ref, qd_ref)):
+            v = kin.cylinder_kinematics(float(q), a, L, b, d, c)[1] * float(qd)
+            total[j] += p["F1"] * v if v > 0.0 else -p["F2"] * v
+    return total
+
+
+def supply_figure(results, supply, consumers, path, asked=None):
     """A HydraulicSupply's pressure (top) and its pump flow against the consumers' demand (bottom): where the
-    demand exceeds what the pump delivers, the supply pressure falls and the pump saturates."""
+    demand exceeds what the pump delivers, the supply pressure falls and the pump saturates. asked: the flow the
+    commanded motion needs (motion_demand), drawn where given."""
     t = results.time
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.2), sharex=True)
     top.plot(t, np.asarray(results[f"{supply}.p_s"]) / 1e6, color="k", label="supply pressure p_s")
@@ -116,12 +148,16 @@ def supply_figure(results, supply, consumers, path):
     for ax in (top, bottom):
         ax.fill_between(t, 0, 1, where=saturated, color="tab:red", alpha=0.12, transform=ax.get_xaxis_transform(),
                         label="pump saturated" if ax is bottom else None)
-    bottom.plot(t, demand, color="tab:red", lw=1.0, label="demand: consumers' supply-port flow")
+    if asked is not None:
+        bottom.plot(t, asked * lpm, "--", color="tab:purple", lw=1.0, label="what the commanded motion needs")
+    bottom.plot(t, demand, color="tab:red", lw=1.0, label="consumers' supply-port flow")
     bottom.plot(t, pump, color="k", label="pump flow")
     bottom.plot(t, relief * lpm, color="tab:blue", lw=0.8, label="relief valve flow")
     bottom.set_ylabel("flow, L/min")
     bottom.set_xlabel("t, s")
-    bottom.legend(fontsize=8, loc="best")
+    top_flow = max(np.max(demand), np.max(pump), 0.0 if asked is None else np.max(asked) * lpm)
+    bottom.set_ylim(0.0, 1.5 * top_flow if top_flow > 0.0 else 1.0)  # room for the legend above the curves
+    bottom.legend(fontsize=7, loc="upper center", ncol=3)
     for ax in (top, bottom):
         ax.grid(True, alpha=0.3)
     top.set_title(f"Supply {supply}: pressure, and the pump's flow against the demand")
@@ -139,7 +175,8 @@ def supply_figures(results, scenario, out_dir):
     for name in supplies:
         consumers = sorted({c.dst[0] for c in scenario.connections if c.src == (name, "p_s")})
         file = "supply.png" if len(supplies) == 1 else f"supply_{name}.png"
-        paths.append(supply_figure(results, name, consumers, Path(out_dir) / file))
+        asked = motion_demand(results, scenario, consumers)
+        paths.append(supply_figure(results, name, consumers, Path(out_dir) / file, asked))
     return paths
 
 
