@@ -207,3 +207,21 @@ def test_co_simulation_agrees_with_the_monolithic_reference_to_first_order(fmu_d
     assert np.ptp(ref["supply.p_s"]) > 2e7  # the span saw the supply fall from the relief pressure
     coarse = joint_error(co_simulate(load_scenario(FIXED, stop_time=1.6, step=2e-3), fmu_dir=fmu_dir), ref)
     assert 1.7 < coarse / dq < 2.4, (coarse, dq)  # first order: measured 2.02 (0.5 ms: 1.98; docs/supply.md)
+
+
+def test_an_export_connects_the_consumers_conductances_to_the_supply(tmp_path):
+    """Where a scenario leaves dQs_dps -> G[k] out, the export adds them with the joint interface models: the
+    coupling that keeps libcosim stable at 2 ms (docs/supply.md: without them it fails at t = 1.834 s)."""
+    from hydrocosim.export import plan_export
+    text = FIXED.read_text()
+    line = '    ["boom.dQs_dps", "supply.G[1]"], ["stick.dQs_dps", "supply.G[2]"], ["bucket.dQs_dps", "supply.G[3]"],\n'
+    assert line in text
+    path = tmp_path / "no_g.toml"
+    path.write_text(text.replace(line, ""))
+    plan = plan_export(load_scenario(path), "osp")
+    pairs = {(c.src, c.dst) for c in plan.scenario.connections}
+    for k, name in enumerate(("boom", "stick", "bucket"), start=1):
+        assert ((name, "dQs_dps"), ("supply", f"G[{k}]")) in pairs
+    assert "3 supply-consumer bond(s)" in plan.note
+    bare = plan_export(load_scenario(path), "osp", interface_models=False)
+    assert not any(c.dst[1].startswith("G[") for c in bare.scenario.connections)
