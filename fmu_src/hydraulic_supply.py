@@ -65,8 +65,8 @@ class HydraulicSupply(Slave):
         args = (par, p_load, sum(v[name] for name in self.names["Q"]), sum(v[name] for name in self.names["G"]),
                 p_start)
         scale = v["tolerance"] * v["p_relief"]
-        c_line = v["V_line"] / v["E"]
-        atol = [scale * c_line] * 4 + [scale * c_line * v["p_relief"]] * 3
+        c = sup.compliance(p_start, par)  # the volumes' tolerance: tolerance x p_relief in pressure
+        atol = [scale * c] * 4 + [scale * c * v["p_relief"]] * 3
         try:
             y, substep, _ = stiff.integrate_driven(lambda y: sup.state_rates(y, *args),
                                                    lambda y: sup.state_column(y, *args), self.y, step_size, atol,

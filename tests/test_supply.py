@@ -44,12 +44,13 @@ def run_supply(path, parameters, consumers, t_end, h=1e-3):
         return dict(zip(names, fmu.get(*names)))
 
 
-def test_relief_valve_holds_its_cracking_pressure_under_blocked_flow(supply_fmu):
-    """No consumer draws: the whole pump flow crosses the relief valve, p = p_relief + Q_pump / G_relief."""
-    out = run_supply(supply_fmu, {}, lambda p: {}, 1.5)  # 20 time constants C/G_relief = 0.077 s
+@pytest.mark.parametrize("accumulator", [{}, {"V_acc": 1e-3}], ids=["line", "with accumulator"])
+def test_relief_valve_holds_its_cracking_pressure_under_blocked_flow(supply_fmu, accumulator):
+    """No consumer draws: the whole pump flow crosses the relief valve, p = p_relief + Q_pump / G_relief, with
+    or without a 1 l accumulator (pre-charged at 1 MPa: it takes 0.25 l, a second of the pump's flow)."""
+    out = run_supply(supply_fmu, accumulator, lambda p: {}, 3.0)  # the line's C/G_relief is 0.077 s
     q_pump = DEFAULTS["D_pump"] * DEFAULTS["n_pump"] * DEFAULTS["eta_v"]
     p_closed = DEFAULTS["p_relief"] + q_pump / DEFAULTS["G_relief"]
-    # 20 time constants: the exponential approach is e^-20 x 1.5 MPa = 3e-3 Pa from it
     assert abs(out["p_s"] - p_closed) < 1e-6 * p_closed, (out["p_s"], p_closed)  # measured: equal
     assert out["Q_relief"] == pytest.approx(q_pump, rel=1e-6)  # measured: equal
     # fluid balance: pump = relief + consumers + stored, to round-off of the pump's volume
@@ -225,3 +226,31 @@ def test_an_export_connects_the_consumers_conductances_to_the_supply(tmp_path):
     assert "3 supply-consumer bond(s)" in plan.note
     bare = plan_export(load_scenario(path), "osp", interface_models=False)
     assert not any(c.dst[1].startswith("G[") for c in bare.scenario.connections)
+
+
+def test_accumulator_volume_pressure_and_energy_agree_with_their_integrals():
+    """The gas-charged accumulator (eqs. S5-S8): p(S) inverts S(p), the compliance is dS/dp, and the stored energy
+    is the integral of (p - p_t) dS, each against an independent evaluation (quadrature, finite differences)."""
+    from scipy.integrate import quad
+
+    from hydrocosim.physics import supply as sup
+    for kappa in (1.0, 1.4):
+        par = {"V_line": 1e-3, "E": 1.3e9, "p0": 2e6, "p_tank": 1e5, "V_acc": 2e-3, "p_precharge": 5e6,
+               "kappa_acc": kappa}
+        for p in (3e6, 5e6, 7.5e6, 1.2e7):  # below the pre-charge (the line alone) and above it
+            s = sup.stored_volume(p, par)
+            assert sup.pressure_of_volume(s, par) == pytest.approx(p, rel=1e-12)
+            if p != par["p_precharge"]:  # the compliance jumps there, as the gas starts to take fluid
+                slope = (sup.stored_volume(p * (1 + 1e-6), par) - sup.stored_volume(p * (1 - 1e-6), par)) / (2e-6 * p)
+                assert sup.compliance(p, par) == pytest.approx(slope, rel=1e-6)
+            work = quad(lambda x, par=par: (x - par["p_tank"]) * sup.compliance(x, par), par["p0"], p,
+                        points=[par["p_precharge"]] if p > par["p_precharge"] else None, epsabs=0.0, epsrel=1e-12)[0]
+            assert sup.stored_energy(p, par) == pytest.approx(work, rel=1e-9)
+        # p(S) for any S, not only those of a table of S(p): across the kink at the pre-charge (where Newton's
+        # method alone cycles between the bracket's ends) to 1e-15 of p (measured 1.3e-15 at the worst)
+        for s in np.linspace(-1e-6, 3e-4, 301):
+            p = sup.pressure_of_volume(s, par)
+            assert abs(sup.stored_volume(p, par) - s) < 1e-14 * sup.compliance(p, par) * p, s
+        # above the pre-charge the gas takes far more than the line: at 7.5 MPa 5.0e-4 m3 (kappa 1.4) and 6.7e-4
+        # (kappa 1) against the line's 4.2e-6
+        assert sup.accumulator_volume(7.5e6, par) > 50 * par["V_line"] * (7.5e6 - par["p0"]) / par["E"]

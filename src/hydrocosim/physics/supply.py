@@ -119,10 +119,12 @@ def pressure_of_volume(s, par):
             hi = p
         else:
             lo = p
+        if hi - lo <= 4e-16 * abs(p):
+            return p
         new = p - r / compliance(p, par)
-        if not lo <= new <= hi:
+        if not lo < new < hi:  # Newton would leave the bracket or cycle on its ends (the kink at the pre-charge)
             new = 0.5 * (lo + hi)
-        if abs(new - p) <= 1e-15 * abs(p) or new in (lo, hi) and hi - lo <= 4e-16 * abs(p):
+        if abs(new - p) <= 1e-15 * abs(p):
             return new
         p = new
     return p
