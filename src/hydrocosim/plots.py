@@ -8,7 +8,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-FIGURES = ("fig3_joint_angles_*.png", "fig4_pressures_*.png", "tracking.png", "tool_path_*.png")  # what a run writes
+# what a run writes
+FIGURES = ("fig3_joint_angles_*.png", "fig4_pressures_*.png", "tracking.png", "tool_path_*.png", "supply*.png")
 
 
 def joint_angles_figure(results, mechanism, path, reference=None, paper=True):
@@ -94,6 +95,91 @@ def tip_path_figure(results, mechanism, path):
     return Path(path)
 
 
+def motion_demand(results, scenario, consumers):
+    """The flow the commanded motion needs from the supply: for each consumer cylinder whose joint follows a
+    controller's target, F1 v when the rod must extend at v = s'(q_ref) qd_ref (eq. 6), F2 |v| when it must
+    retract (the chamber its valve feeds). None unless every consumer is such a cylinder with its target
+    recorded (the target rate is differentiated from it where it is not recorded)."""
+    from .models import cylinder as cylinder_model
+    from .physics import kinematics as kin
+    feeds = {c.dst: c.src for c in scenario.connections}
+    targets = {}  # joint output -> (target column, target-rate column), through the controllers' channels
+    for inst in scenario.instances.values():
+        if inst.model == "JointPositionController":
+            for k in range(1, inst.size + 1):
+                names = [feeds.get((inst.name, f"{v}[{k}]")) for v in ("q", "q_ref", "qd_ref")]
+                if all(names):
+                    targets[names[0]] = tuple(f"{a}.{b}" for a, b in names[1:])
+    total = np.zeros(len(results.time))
+    for name in consumers:
+        inst = scenario.instances[name]
+        columns = targets.get(feeds.get((name, "q"))) if inst.model == "HydraulicCylinder" else None
+        if columns is None or columns[0] not in results.names:
+            return None
+        q_ref = np.asarray(results[columns[0]])  # the target rate as recorded, else from the target itself
+        qd_ref = np.asarray(results[columns[1]]) if columns[1] in results.names else np.gradient(q_ref, results.time)
+        p = inst.values()
+        a, L, b, d, c = cylinder_model.geometry(p)
+        for j, (q, qd) in enumerate(zip(q_ref, qd_ref)):
+            v = kin.cylinder_kinematics(float(q), a, L, b, d, c)[1] * float(qd)
+            total[j] += p["F1"] * v if v > 0.0 else -p["F2"] * v
+    return total
+
+
+def supply_figure(results, supply, consumers, path, asked=None):
+    """A HydraulicSupply's pressure (top) and its pump flow against the consumers' demand (bottom): where the
+    demand exceeds what the pump delivers, the supply pressure falls and the pump saturates. asked: the flow the
+    commanded motion needs (motion_demand), drawn where given."""
+    t = results.time
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.2), sharex=True)
+    top.plot(t, np.asarray(results[f"{supply}.p_s"]) / 1e6, color="k", label="supply pressure p_s")
+    for name in consumers:
+        if f"{name}.p_LS" in results.names:
+            top.plot(t, np.asarray(results[f"{name}.p_LS"]) / 1e6, lw=0.8, label=f"load pressure {name}")
+    top.set_ylabel("pressure, MPa")
+    top.legend(fontsize=8, loc="best")
+    lpm = 6e4  # m3/s -> L/min
+    demand = np.asarray(results[f"{supply}.Q_consumers"]) * lpm
+    pump = np.asarray(results[f"{supply}.Q_pump"]) * lpm
+    relief = np.asarray(results[f"{supply}.Q_relief"]) if f"{supply}.Q_relief" in results.names else np.zeros_like(t)
+    eps = np.asarray(results[f"{supply}.eps"]) if f"{supply}.eps" in results.names else np.ones_like(t)
+    # saturated: the pump at full displacement, nothing over the relief valve: the demand takes all it delivers
+    saturated = (eps >= 1.0) & (relief <= 0.0) & (demand > 0.5 * pump)
+    for ax in (top, bottom):
+        ax.fill_between(t, 0, 1, where=saturated, color="tab:red", alpha=0.12, transform=ax.get_xaxis_transform(),
+                        label="pump saturated" if ax is bottom else None)
+    if asked is not None:
+        bottom.plot(t, asked * lpm, "--", color="tab:purple", lw=1.0, label="what the commanded motion needs")
+    bottom.plot(t, demand, color="tab:red", lw=1.0, label="consumers' supply-port flow")
+    bottom.plot(t, pump, color="k", label="pump flow")
+    bottom.plot(t, relief * lpm, color="tab:blue", lw=0.8, label="relief valve flow")
+    bottom.set_ylabel("flow, L/min")
+    bottom.set_xlabel("t, s")
+    top_flow = max(np.max(demand), np.max(pump), 0.0 if asked is None else np.max(asked) * lpm)
+    bottom.set_ylim(0.0, 1.5 * top_flow if top_flow > 0.0 else 1.0)  # room for the legend above the curves
+    bottom.legend(fontsize=7, loc="upper center", ncol=3)
+    for ax in (top, bottom):
+        ax.grid(True, alpha=0.3)
+    top.set_title(f"Supply {supply}: pressure, and the pump's flow against the demand")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return Path(path)
+
+
+def supply_figures(results, scenario, out_dir):
+    """supply.png (supply_<name>.png with several) for each HydraulicSupply whose outputs were recorded."""
+    supplies = [i.name for i in scenario.instances.values() if i.model == "HydraulicSupply"
+                and all(f"{i.name}.{v}" in results.names for v in ("p_s", "Q_pump", "Q_consumers"))]
+    paths = []
+    for name in supplies:
+        consumers = sorted({c.dst[0] for c in scenario.connections if c.src == (name, "p_s")})
+        file = "supply.png" if len(supplies) == 1 else f"supply_{name}.png"
+        asked = motion_demand(results, scenario, consumers)
+        paths.append(supply_figure(results, name, consumers, Path(out_dir) / file, asked))
+    return paths
+
+
 def papers_example(scenario):
     """Whether the scenario is the paper's example: its Mechanisms have the declared link data (the paper's)."""
     mechanisms = [i for i in scenario.instances.values() if i.model == "Mechanism"]
@@ -134,4 +220,4 @@ def scenario_figures(results, scenario, out_dir, reference=None):
             working = 1 if np.sum(u) >= 0 else 2
             paths.append(pressures_figure(results, inst.name, out_dir / f"fig4_pressures_{inst.name}.png", working,
                                           paper))
-    return paths
+    return paths + supply_figures(results, scenario, out_dir)
