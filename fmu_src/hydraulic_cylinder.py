@@ -117,7 +117,8 @@ class HydraulicCylinder(Slave):
             f = chambers.flows(y, self.spool, v["u"], self.par)
             v["Qv1"], v["Qv2"], v["u_spool"] = f["Qv1"], f["Qv2"], f["x"]
             v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = f["Q_leak"], f["Q_relief1"], f["Q_relief2"]
-            net = (f["Qv1"] + f["leak1"] - f["Q_relief1"], f["Qv2"] + f["leak2"] - f["Q_relief2"])
+            net = chambers.net_valve_inflows(f["Qv1"], f["Qv2"], f["leak1"], f["leak2"], f["Q_relief1"],
+                                             f["Q_relief2"])
             moduli = [fluid_modulus(p, self.par) for p in (p1, p2)]
             conductances = chambers.net_inflow_conductances(y, self.spool, v["u"], self.par)
         else:

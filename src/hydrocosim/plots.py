@@ -160,7 +160,7 @@ def supply_figure(results, supply, consumers, path, asked=None):
     bottom.legend(fontsize=7, loc="upper center", ncol=3)
     for ax in (top, bottom):
         ax.grid(True, alpha=0.3)
-    top.set_title(f"Supply {supply}: pressure, and the pump's flow against the demand")
+    top.set_title(f"{supply}: the supply pressure, and the pump's flow against the demand")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -84,6 +84,19 @@ def _all_flows(p1, p2, x, par):
     return qv1, qv2, l1, l2, q_int, r1, r2
 
 
+def net_valve_inflows(qv1, qv2, l1, l2, r1, r2):
+    """(eq. 8 generalized) Each chamber's net inflow through its valve edges, leakage and relief valve, before the
+    rod's displacement flow."""
+    return qv1 + l1 - r1, qv2 + l2 - r2
+
+
+def net_inflow_slopes(g1, g2, p1, p2, par):
+    """d(net_valve_inflows)/dp of chamber 1 and 2 from the valve edges' slopes g1, g2, leakage and relief."""
+    gi = par["G_int"]
+    return (g1 - gi - par["G_ext1"] - fluid.relief_slope(p1, par["p_relief1"], par["G_relief"]),
+            g2 - gi - par["G_ext2"] - fluid.relief_slope(p2, par["p_relief2"], par["G_relief"]))
+
+
 def flows(p, spool, u, par):
     """Every flow of the balance at pressures p = (p1, p2): dict of valve, leakage, relief flows (m3/s)."""
     x = spool_opening(spool, u, par)
@@ -96,10 +109,11 @@ def chamber_rates(p, s, sd, spool, u, par):
     """(dp1/dt, dp2/dt) at rod position s and velocity sd, spool states `spool`, command u."""
     p1, p2 = p[0], p[1]
     qv1, qv2, l1, l2, _, r1, r2 = _all_flows(p1, p2, spool_opening(spool, u, par), par)
+    n1, n2 = net_valve_inflows(qv1, qv2, l1, l2, r1, r2)
     vol1, vol2 = volumes(s, par)
     mod = (par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
-    dp1 = fluid.effective_bulk_modulus(p1, *mod) / vol1 * (qv1 + l1 - r1 - par["F1"] * sd)
-    dp2 = fluid.effective_bulk_modulus(p2, *mod) / vol2 * (qv2 + l2 - r2 + par["F2"] * sd)
+    dp1 = fluid.effective_bulk_modulus(p1, *mod) / vol1 * (n1 - par["F1"] * sd)
+    dp2 = fluid.effective_bulk_modulus(p2, *mod) / vol2 * (n2 + par["F2"] * sd)
     if par["cavitation"]:
         dp1 = fluid.cavitation_rate(p1, dp1, par["p_vapor"])
         dp2 = fluid.cavitation_rate(p2, dp2, par["p_vapor"])
@@ -157,10 +171,9 @@ def chamber_linearization(p, s, sd, spool, u, par):
     vol1, vol2 = volumes(s, par)
     g1, g2, dx1, dx2 = edge_flow_slopes(x, p1, p2, par)
     gi = par["G_int"]
-    n1 = f["Qv1"] + f["leak1"] - f["Q_relief1"] - par["F1"] * sd
-    n2 = f["Qv2"] + f["leak2"] - f["Q_relief2"] + par["F2"] * sd
-    dn11 = g1 - gi - par["G_ext1"] - fluid.relief_slope(p1, par["p_relief1"], par["G_relief"])
-    dn22 = g2 - gi - par["G_ext2"] - fluid.relief_slope(p2, par["p_relief2"], par["G_relief"])
+    n1, n2 = net_valve_inflows(f["Qv1"], f["Qv2"], f["leak1"], f["leak2"], f["Q_relief1"], f["Q_relief2"])
+    n1, n2 = n1 - par["F1"] * sd, n2 + par["F2"] * sd
+    dn11, dn22 = net_inflow_slopes(g1, g2, p1, p2, par)
     mod = (par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
     e1, e2 = fluid.effective_bulk_modulus(p1, *mod), fluid.effective_bulk_modulus(p2, *mod)
     de1, de2 = fluid.effective_bulk_modulus_slope(p1, *mod), fluid.effective_bulk_modulus_slope(p2, *mod)
@@ -189,9 +202,8 @@ def net_inflow_conductances(p, spool, u, par):
     """(|d(net inflow of chamber 1)/dp1|, |d(net inflow of chamber 2)/dp2|): valve edges, leakage and relief."""
     x = spool_opening(spool, u, par)
     g1, g2, _, _ = edge_flow_slopes(x, p[0], p[1], par)
-    gi = par["G_int"]
-    return (abs(g1 - gi - par["G_ext1"] - fluid.relief_slope(p[0], par["p_relief1"], par["G_relief"])),
-            abs(g2 - gi - par["G_ext2"] - fluid.relief_slope(p[1], par["p_relief2"], par["G_relief"])))
+    dn11, dn22 = net_inflow_slopes(g1, g2, p[0], p[1], par)
+    return abs(dn11), abs(dn22)
 
 
 # ---------------------------------------------------------------- the valve's supply and tank ports
