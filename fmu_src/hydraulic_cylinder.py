@@ -16,11 +16,12 @@ from hydrocosim_fmu_core.physics import hydraulics as hyd
 from hydrocosim_fmu_core.physics import kinematics as kin
 from hydrocosim_fmu_core.physics import supply as sup
 
-# the valve's flows and the interface Jacobian; the rest, what a joint needs of its cylinder, is "force"
-FLOW = ("Q_leak", "Q_relief1", "Q_relief2", "Qv1", "Qv2", "u_spool", "dQ_dq", "dQ_dqd", "dQ_dt") + tuple(
-    var.name for var in cylinder.supply_port_variables() if var.causality == "output")
-OUTPUT_GROUPS = {var.name: "flow" if var.name in FLOW else "force" for var in MODELS["HydraulicCylinder"].declare()
-                 if var.causality == "output"}
+# the valve's flows and the interface Jacobian ("flow"); the supply and tank ports, read only where a supply is
+# connected ("port"); the rest, what a joint needs of its cylinder, is "force"
+FLOW = ("Q_leak", "Q_relief1", "Q_relief2", "Qv1", "Qv2", "u_spool", "dQ_dq", "dQ_dqd", "dQ_dt")
+PORT = tuple(var.name for var in cylinder.supply_port_variables() if var.causality == "output")
+OUTPUT_GROUPS = {var.name: "flow" if var.name in FLOW else "port" if var.name in PORT else "force"
+                 for var in MODELS["HydraulicCylinder"].declare() if var.causality == "output"}
 
 
 class HydraulicCylinder(Slave):
@@ -28,7 +29,8 @@ class HydraulicCylinder(Slave):
     description = ("Valve-controlled hydraulic cylinder driving a revolute joint: chamber flow balance "
                    "(eqs. 4-5) and generalized force Q = N s' (eqs. 2, 3, 6), Bagautdinov et al. 2014")
     spec = MODELS["HydraulicCylinder"]
-    p1 = p2 = predicted = at = None  # the state, until initial_state; at: (s, s', s'', dN/ds, dN/dsd) of the outputs
+    p1 = p2 = predicted = at = port_terms = None  # the state, until initial_state; at: (s, s', s'', dN/ds,
+    # dN/dsd) of the force outputs; port_terms: what the port outputs take of the flow outputs
     spool, substeps, last_step = (), (None, None), 0.0
     state_attributes = ("time", "initialized", "p1", "p2", "spool", "substeps", "last_step", "predicted", "written",
                         "problems")
@@ -75,17 +77,21 @@ class HydraulicCylinder(Slave):
     output_groups = OUTPUT_GROUPS
 
     def compute_outputs(self):
-        self.compute_group("force")
-        self.compute_group("flow")
+        for group in ("force", "flow", "port"):
+            self.compute_group(group)
 
     def compute_group(self, group):
+        """A group's outputs, with the groups it is computed from (force, then flow, then port) where due."""
+        for needed in ("force", "flow")[:("force", "flow", "port").index(group)]:
+            if needed not in self.fresh:
+                self.compute_group(needed)
+                self.fresh.append(needed)
         if group == "force":
             self.force_outputs()
-            return
-        if "force" not in self.fresh:
-            self.force_outputs()
-            self.fresh.append("force")
-        self.flow_outputs()
+        elif group == "flow":
+            self.flow_outputs()
+        else:
+            self.supply_port_outputs(*self.port_terms)
 
     def force_outputs(self):
         """The rod's position and force, the chamber pressures and volumes (eqs. 2, 3, 6)."""
@@ -139,7 +145,7 @@ class HydraulicCylinder(Slave):
         v["dQ_dq"] = hyd.locked_stiffness(v["N"], sp, spp, springs) + k_rod * sp * sp
         v["dQ_dqd"] = damp + c_rod * sp * sp
         v["dQ_dt"] = rate_q
-        self.supply_port_outputs(ps, conductances, moduli, vols)
+        self.port_terms = (ps, conductances, moduli, vols)
 
     def supply_pressure(self):
         """p_n: the input p_s where a supply is connected (> 0), else the parameter p_supply."""

@@ -254,3 +254,27 @@ def test_accumulator_volume_pressure_and_energy_agree_with_their_integrals():
         # above the pre-charge the gas takes far more than the line: at 7.5 MPa 5.0e-4 m3 (kappa 1.4) and 6.7e-4
         # (kappa 1) against the line's 4.2e-6
         assert sup.accumulator_volume(7.5e6, par) > 50 * par["V_line"] * (7.5e6 - par["p0"]) / par["E"]
+
+
+@pytest.mark.parametrize("effects", [{}, {"G_int": 1e-12, "tau_valve": 0.02}], ids=["paper path", "general balance"])
+def test_a_port_output_read_alone_is_the_one_read_with_every_output(fmu_dir, effects):
+    """The supply and tank ports are an output group of their own, computed only when read: read first and
+    alone after each step and input change, each is what a read of every output gives (the groups it is
+    computed from brought up to date first), on the paper's path and on the general balance."""
+    from hydrocosim.models import MODELS
+    outputs = [v.name for v in MODELS["HydraulicCylinder"].declare() if v.causality == "output"]
+    ports = ["Q_supply", "Q_tank", "p_LS", "dQs_dps", "P_loss_P1", "P_loss_2T"]
+    path = build_fmu("HydraulicCylinder", None, fmu_dir)
+    drawn = 0.0
+    with Single(path, parameters=effects) as alone, Single(path, parameters=effects) as whole:
+        for i in range(40):
+            inputs = {"u": 1e-5 * math.sin(0.3 * i), "p_s": 1.5e6 - 2e4 * i, "q": 1.396 + 1e-3 * i}
+            for fmu in (alone, whole):
+                fmu.set(inputs)
+                fmu.step(1e-3)
+            name = ports[i % len(ports)]
+            got = alone.get(name)
+            assert got == whole.get(*outputs)[outputs.index(name)], (i, name)
+            assert alone.get(*outputs) == whole.get(*outputs)
+            drawn = max(drawn, abs(whole.get("Q_supply")))
+    assert drawn > 1e-7  # the valve passed flow through the supply port
