@@ -165,7 +165,9 @@ def provenance():
         dirty = git("status", "--porcelain", "--untracked-files=no")
     except OSError:
         commit, dirty = "", ""
-    where = f"hydrocosim from {Path(hydrocosim.__file__).parent}"
+    package = Path(hydrocosim.__file__).resolve().parent
+    inside = package.is_relative_to(ROOT.resolve())  # no path of the machine in a page that is committed
+    where = f"hydrocosim from {package.relative_to(ROOT.resolve()) if inside else 'an installed copy'}"
     if not commit:
         return f"{where}, not a git checkout"
     return f"{where}, git commit {commit}" + (" with uncommitted changes to tracked files" if dirty else "")
