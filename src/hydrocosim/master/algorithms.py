@@ -24,6 +24,8 @@ class GaussSeidel(Algorithm):
     """The units step in the scenario's order, each holding the fresh end-of-step outputs of those stepped
     before it (with the past points, by the hold rule) and the extrapolated past of the others."""
 
+    _feeds = (None, frozenset())  # (the order, the units whose outputs feed a later one in it)
+
     def step(self, system, t, h):
         hist = system.history
         w_fresh = hist.weights(t, h, fresh=True)
@@ -37,8 +39,18 @@ class GaussSeidel(Algorithm):
             system.set_inputs(name, held, h)
             system.do_step(name, t, h)
             stepped.add(name)
-            fresh.update(system.outputs(name))
+            if name in self.feeds_later(system):  # the last units' outputs are read at the communication point
+                fresh.update(system.outputs(name))
         return StepResult(held)
+
+    def feeds_later(self, system):
+        """The units whose outputs feed a unit later in the order (kept per order)."""
+        order = tuple(system.order)
+        if self._feeds[0] != order:
+            rank = {name: k for k, name in enumerate(order)}
+            self._feeds = (order, {system.source(i) for name in order for i in system.inputs_of(name)
+                                   if rank.get(system.source(i), len(order)) < rank[name]})
+        return self._feeds[1]
 
 
 class Iterative(Algorithm):
