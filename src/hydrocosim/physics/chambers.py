@@ -63,16 +63,22 @@ def _edge_flow(area, up, down, c, par):
     return valve.regularized_orifice_flow(c * area, up, down, p_tr)
 
 
-def edge_flows(x, p1, p2, par):
-    """(valve flow into chamber 1, into chamber 2): supply and tank edges of a 4/3 spool at opening x; with the
-    load-holding check valve, no flow from a chamber back into the supply."""
+def edge_flow_parts(x, p1, p2, par):
+    """(q_P1, q_1T, q_P2, q_2T): each edge of a 4/3 spool at opening x on its own, from its upstream to its
+    downstream side; with the load-holding check valve, no flow from a chamber back into the supply."""
     c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
     a_p1, a_1t, a_p2, a_2t = valve.edge_areas(x, par["overlap"])
     ps, pt = par["p_supply"], par["p_tank"]
     q_p1, q_p2 = _edge_flow(a_p1, ps, p1, c, par), _edge_flow(a_p2, ps, p2, c, par)
     if par["check_valve"]:
         q_p1, q_p2 = max(q_p1, 0.0), max(q_p2, 0.0)
-    return q_p1 - _edge_flow(a_1t, p1, pt, c, par), q_p2 - _edge_flow(a_2t, p2, pt, c, par)
+    return q_p1, _edge_flow(a_1t, p1, pt, c, par), q_p2, _edge_flow(a_2t, p2, pt, c, par)
+
+
+def edge_flows(x, p1, p2, par):
+    """(valve flow into chamber 1, into chamber 2): the supply edge's flow less the tank edge's (edge_flow_parts)."""
+    q_p1, q_1t, q_p2, q_2t = edge_flow_parts(x, p1, p2, par)
+    return q_p1 - q_1t, q_p2 - q_2t
 
 
 def _all_flows(p1, p2, x, par):
@@ -207,17 +213,6 @@ def net_inflow_conductances(p, spool, u, par):
 
 
 # ---------------------------------------------------------------- the valve's supply and tank ports
-
-def edge_flow_parts(x, p1, p2, par):
-    """(q_P1, q_1T, q_P2, q_2T): each edge of edge_flows on its own, from its upstream to its downstream side."""
-    c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
-    a_p1, a_1t, a_p2, a_2t = valve.edge_areas(x, par["overlap"])
-    ps, pt = par["p_supply"], par["p_tank"]
-    q_p1, q_p2 = _edge_flow(a_p1, ps, p1, c, par), _edge_flow(a_p2, ps, p2, c, par)
-    if par["check_valve"]:
-        q_p1, q_p2 = max(q_p1, 0.0), max(q_p2, 0.0)
-    return q_p1, _edge_flow(a_1t, p1, pt, c, par), q_p2, _edge_flow(a_2t, p2, pt, c, par)
-
 
 def supply_edges(x, p1, p2, par):
     """(P->1 open, P->2 open, dq_P1/dp_supply, dq_P2/dp_supply): the supply edges at opening x and how their

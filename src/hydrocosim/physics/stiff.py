@@ -105,20 +105,19 @@ def rosenbrock23_fsal_step(f, t, y, h, jac, ft, f0):
     return y_new, [h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]) for i in range(n)], f2
 
 
-def integrate_stiff_fsal(f, y, h, atol, linearization, substep=None, project=None, max_steps=200000):
-    """integrate_stiff with a given linearization(t, y, f(t, y)) -> (df/dy, df/dt) (analytic, say), and f
-    evaluated only where the method needs it: the last stage f(t + h, y_new) of an accepted step is the
-    next one's first (re-evaluated only where `project` moved the state). Same method, step-size control
-    and Jacobian updates (at the start and after a rejected step). Returns (y, last substep, steps)."""
+def _controlled(step, linearize, f, y, h, atol, substep, max_steps, project, what):
+    """The step-size control of the Rosenbrock integrations over [0, h]: step(t, y, dt, lin, f(t, y)) ->
+    (y_new, error estimate, f(t + dt, y_new)), the linearization lin = linearize(t, y, f(t, y)) renewed at the
+    start and after a rejected step, `project` applied to each accepted state. Returns (y, last substep, steps)."""
     t, dt, count = 0.0, (h if substep is None else min(substep, h)), 0
     fy = f(t, y)
-    jac = ft = None
+    lin = None
     n = len(y)
     while h - t > 1e-15 * h:
         dt = min(dt, h - t)
-        if jac is None:
-            jac, ft = linearization(t, y, fy)
-        y_new, err, f_new = rosenbrock23_fsal_step(f, t, y, dt, jac, ft, fy)
+        if lin is None:
+            lin = linearize(t, y, fy)
+        y_new, err, f_new = step(t, y, dt, lin, fy)
         e = max(abs(err[i]) / atol[i] for i in range(n))
         if not math.isfinite(e):
             e = 1e10
@@ -131,11 +130,22 @@ def integrate_stiff_fsal(f, y, h, atol, linearization, substep=None, project=Non
                     y_new, f_new = projected, f(t, projected)
             y, fy = y_new, f_new
         else:
-            jac = None
+            lin = None
         dt *= min(4.0, max(0.2, 0.9 * e ** (-1.0 / 3.0))) if e > 0.0 else 4.0
         if count > max_steps or dt < 1e-14 * h:
-            raise ArithmeticError("stiff chamber integration did not converge")
+            raise ArithmeticError(f"{what} did not converge")
     return y, dt, count
+
+
+def integrate_stiff_fsal(f, y, h, atol, linearization, substep=None, project=None, max_steps=200000):
+    """integrate_stiff with a given linearization(t, y, f(t, y)) -> (df/dy, df/dt) (analytic, say), and f
+    evaluated only where the method needs it: the last stage f(t + h, y_new) of an accepted step is the
+    next one's first (re-evaluated only where `project` moved the state). Same method, step-size control
+    and Jacobian updates (at the start and after a rejected step). Returns (y, last substep, steps)."""
+    def step(t, y, dt, lin, fy):
+        return rosenbrock23_fsal_step(f, t, y, dt, lin[0], lin[1], fy)
+    return _controlled(step, linearization, f, y, h, atol, substep, max_steps, project,
+                       "stiff chamber integration")
 
 
 def rosenbrock23_driven_step(f, y, h, column, f0):
@@ -164,25 +174,7 @@ def integrate_driven(f, column, y, h, atol, substep=None, max_steps=200000):
     """integrate_stiff_fsal for y' = f(y) whose rates depend on y[0] alone (a stiff state and quadratures driven
     by it; column(y) = df/dy0): the same L-stable method and step control, each substep solved in closed form.
     A linear invariant of f (sum c_i f_i = 0) is kept to round-off. Returns (y, last substep, steps)."""
-    t, dt, count = 0.0, (h if substep is None else min(substep, h)), 0
-    fy = f(y)
-    col = None
-    n = len(y)
-    while h - t > 1e-15 * h:
-        dt = min(dt, h - t)
-        if col is None:
-            col = column(y)
-        y_new, err, f_new = rosenbrock23_driven_step(f, y, dt, col, fy)
-        e = max(abs(err[i]) / atol[i] for i in range(n))
-        if not math.isfinite(e):
-            e = 1e10
-        if e <= 1.0:
-            t += dt
-            count += 1
-            y, fy = y_new, f_new
-        else:
-            col = None
-        dt *= min(4.0, max(0.2, 0.9 * e ** (-1.0 / 3.0))) if e > 0.0 else 4.0
-        if count > max_steps or dt < 1e-14 * h:
-            raise ArithmeticError("stiff integration did not converge")
-    return y, dt, count
+    def step(t, y, dt, col, fy):
+        return rosenbrock23_driven_step(f, y, dt, col, fy)
+    return _controlled(step, lambda t, y, fy: column(y), lambda t, y: f(y), y, h, atol, substep, max_steps, None,
+                       "stiff integration")
