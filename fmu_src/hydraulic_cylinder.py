@@ -20,6 +20,7 @@ from hydrocosim_fmu_core.physics import supply as sup
 # connected ("port"); the rest, what a joint needs of its cylinder, is "force"
 FLOW = ("Q_leak", "Q_relief1", "Q_relief2", "Qv1", "Qv2", "u_spool", "dQ_dq", "dQ_dqd", "dQ_dt")
 PORT = tuple(var.name for var in cylinder.supply_port_variables() if var.causality == "output")
+PREREQUISITES = {"force": (), "flow": ("force",), "port": ("force", "flow")}  # what each group is computed from
 OUTPUT_GROUPS = {var.name: "flow" if var.name in FLOW else "port" if var.name in PORT else "force"
                  for var in MODELS["HydraulicCylinder"].declare() if var.causality == "output"}
 
@@ -66,13 +67,13 @@ class HydraulicCylinder(Slave):
             return self.predicted[2], self.predicted[3]
         return self.v["q"], self.v["qd"]
 
-    def kinematics(self, second=False):
-        """(s, s') at the joint angle, or (s, s', s''); kept for the angle last asked about (a step and its
-        outputs ask four times)."""
-        q = self.joint()[0]
-        if self.kin_memo is None or self.kin_memo[0] != q:
-            self.kin_memo = (q, kin.stroke_kinematics(q, self.arm, self.geometry[2], self.geometry[3]))
-        return self.kin_memo[1] if second else self.kin_memo[1][:2]
+    def kinematics(self, q):
+        """(s, s', s'') at joint angle q; kept for the angle last asked about (a step and its outputs ask
+        four times)."""
+        memo = self.kin_memo
+        if memo is None or memo[0] != q:
+            memo = self.kin_memo = (q, kin.stroke_kinematics(q, self.arm, self.geometry[2], self.geometry[3]))
+        return memo[1]
 
     output_groups = OUTPUT_GROUPS
 
@@ -82,7 +83,7 @@ class HydraulicCylinder(Slave):
 
     def compute_group(self, group):
         """A group's outputs, with the groups it is computed from (force, then flow, then port) where due."""
-        for needed in ("force", "flow")[:("force", "flow", "port").index(group)]:
+        for needed in PREREQUISITES[group]:
             if needed not in self.fresh:
                 self.compute_group(needed)
                 self.fresh.append(needed)
@@ -96,20 +97,23 @@ class HydraulicCylinder(Slave):
     def force_outputs(self):
         """The rod's position and force, the chamber pressures and volumes (eqs. 2, 3, 6)."""
         v = self.v
+        q, qd = self.joint()
         try:
-            s, sp, spp = self.kinematics(second=True)
+            s, sp, spp = self.kinematics(q)
         except ValueError:  # hinges coincide at this q: no force direction; doStep refuses such a q
             s, sp, spp = -v["d"], 0.0, 0.0
-        p1, p2 = self.pressures(s)
-        qd = self.joint()[1]
+        p1, p2 = (self.p1, self.p2) if self.predicted is None else self.pressures(s)
         v["s"], v["s_prime"], v["sd"] = s, sp, sp * qd
         v["p1"], v["p2"] = p1, p2
-        n_stop, n_fric, k_rod, c_rod = self.rod_forces(s, sp * qd, sp)
-        v["N_stop"], v["N_fric"] = n_stop, n_fric
-        v["N"] = kin.rod_force(p1, p2, v["F1"], v["F2"]) + n_stop - n_fric if self.rod_effects else \
-            kin.rod_force(p1, p2, v["F1"], v["F2"])
-        v["Q"] = kin.generalized_force(v["N"], sp)
-        v["vol1"], v["vol2"] = self.volumes(s)
+        n = kin.rod_force(p1, p2, v["F1"], v["F2"])
+        if self.rod_effects:
+            n_stop, n_fric, k_rod, c_rod = self.rod_forces(s, sp * qd, sp)
+            n = n + n_stop - n_fric
+        else:
+            n_stop = n_fric = k_rod = c_rod = 0.0
+        v["N_stop"], v["N_fric"], v["N"] = n_stop, n_fric, n
+        v["Q"] = kin.generalized_force(n, sp)
+        v["vol1"], v["vol2"] = cylinder.volumes(v, s, self.general)
         self.at = (s, sp, spp, k_rod, c_rod)
 
     def flow_outputs(self):
@@ -128,12 +132,10 @@ class HydraulicCylinder(Slave):
             moduli = [fluid_modulus(p, self.par) for p in (p1, p2)]
             conductances = chambers.net_inflow_conductances(y, self.spool, v["u"], self.par)
         else:
-            v["Qv1"], v["Qv2"] = hyd.valve_flows(v["u"], p1, p2, ps, v["p_tank"], v["mu"], v["rho"])
-            v["u_spool"], v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = v["u"], 0.0, 0.0, 0.0
-            net = (v["Qv1"], v["Qv2"])
-            moduli = (v["E"], v["E"])
-            conductances = [hyd.orifice_conductance(abs(v["u"]), src, p, v["mu"], v["rho"]) for p, src in
-                            zip((p1, p2), hyd.valve_sources(v["u"], ps, v["p_tank"]))]
+            u = v["u"]
+            q1, q2, g1, g2 = hyd.valve_interface(u, p1, p2, ps, v["p_tank"], v["mu"], v["rho"])
+            v["Qv1"], v["Qv2"], v["u_spool"], v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = q1, q2, u, 0.0, 0.0, 0.0
+            net, moduli, conductances = (q1, q2), (v["E"], v["E"]), (g1, g2)
         # across a step each chamber is a spring E F^2 s'^2 / V relaxing through its valve (Maxwell)
         springs, damp, rate_q = [], 0.0, 0.0
         if min(vols) > 0.0:
@@ -200,26 +202,26 @@ class HydraulicCylinder(Slave):
         v = self.v
         if v["p_s"] < 0.0:
             return f"input p_s = {v['p_s']:.6g} Pa is negative: a supply pressure, or 0 (unconnected: p_supply)"
-        self.use_supply()
+        ps = self.use_supply()
         q, qd = self.joint()
         try:
-            s, sp = self.kinematics()
+            s, sp, _ = self.kinematics(q)
         except ValueError as error:
             return f"{error} at q = {q:.6g} rad"
-        vol1, vol2 = self.volumes(s)
-        cause = cylinder.volume_problem(vol1, vol2, s, q)
-        if cause:
-            return cause
-        self.p1, self.p2 = self.pressures(s)
-        self.predicted = None
+        vol1, vol2 = cylinder.volumes(v, s, self.general)
+        if not (vol1 > 0.0 and vol2 > 0.0):
+            return cylinder.volume_problem(vol1, vol2, s, q)
+        if self.predicted is not None:
+            self.p1, self.p2 = self.pressures(s)
+            self.predicted = None
         try:
             if v["Minv"] > 0.0:
                 p1, p2, subs, spool = self.step_with_joint(step_size, q, qd, sp, vol1, vol2)
             else:
-                p1, p2, subs, spool = self.step_held(step_size, s, sp * qd)
+                p1, p2, subs, spool = self.step_held(step_size, s, sp * qd, ps=ps)
         except (ArithmeticError, ValueError, OverflowError) as error:
             return f"pressure integration failed: {error}"
-        if not (math.isfinite(p1) and math.isfinite(p2) and all(math.isfinite(x) for x in spool)):
+        if not (math.isfinite(p1) and math.isfinite(p2) and (not spool or all(math.isfinite(x) for x in spool))):
             return "chamber pressure is not finite"
         self.p1, self.p2, self.substeps, self.spool = p1, p2, subs, spool
         self.last_step = step_size
@@ -242,8 +244,9 @@ class HydraulicCylinder(Slave):
         return (self.p1 - e1 * math.log(vol1 / self.predicted[0]),
                 self.p2 - e2 * math.log(vol2 / self.predicted[1]))
 
-    def step_held(self, h, s, sd, p1=None, p2=None, subs=None, spool=None):
-        """Eqs. 4-5 (or the general balance) over h with the rod position and velocity held."""
+    def step_held(self, h, s, sd, p1=None, p2=None, subs=None, spool=None, ps=None):
+        """Eqs. 4-5 (or the general balance) over h with the rod position and velocity held (ps: the supply
+        pressure in force, if known)."""
         v = self.v
         p1 = self.p1 if p1 is None else p1
         p2 = self.p2 if p2 is None else p2
@@ -261,12 +264,13 @@ class HydraulicCylinder(Slave):
             p, sub, _ = stiff.integrate_stiff_fsal(rates, [p1, p2], h, [atol] * 2, linearization, subs[0],
                                                    lambda p: chambers.project(p, par))
             return p[0], p[1], [sub, None], chambers.spool_at(spool, u, h, par)
-        vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], v["F1"], v["F2"])
-        src1, src2 = hyd.valve_sources(v["u"], self.supply_pressure(), v["p_tank"])
-        k = v["mu"] * abs(v["u"]) * math.sqrt(2.0 / v["rho"])
+        f1, f2, e, u = v["F1"], v["F2"], v["E"], v["u"]
+        vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], f1, f2)
+        src1, src2 = hyd.valve_sources(u, self.supply_pressure() if ps is None else ps, v["p_tank"])
+        k = v["mu"] * abs(u) * math.sqrt(2.0 / v["rho"])
         # held s, s': each chamber's eq. 4-5 solved exactly over h (no substeps, no tolerance needed)
-        p1 = hyd.chamber_step_exact(p1, h, v["E"] / vol1, k, src1, -v["F1"] * sd)
-        p2 = hyd.chamber_step_exact(p2, h, v["E"] / vol2, k, src2, v["F2"] * sd)
+        p1 = hyd.chamber_step_exact(p1, h, e / vol1, k, src1, -f1 * sd)
+        p2 = hyd.chamber_step_exact(p2, h, e / vol2, k, src2, f2 * sd)
         return p1, p2, subs, spool
 
     def generalized_force(self, p1, p2, s, sd, sp):

@@ -4,9 +4,10 @@ The number of links is fixed when the FMU is built: the build makes a subclass M
 with n_links = N (see hydrocosim.build).
 
 What a state costs is computed once per exact state: the Cholesky factor of M(q) and the bias forces
-h(q, qd) are kept for the last states evaluated (MEMO_SIZE), so the step's last stage, which lands on
-its end state, serves the outputs there and the next step's first stage (the torques may change between
-steps: only the state's terms are reused, q'' is solved anew). The outputs are computed in groups, each
+h(q, qd) of the state evaluated last are kept, so the step's last stage, which lands on its end state, serves
+the outputs there and the next step's first stage (the torques may change between steps: only the state's
+terms are reused, q'' is solved anew); each step's end state is also kept by value (MEMO_SIZE of them), for
+a step taken again from a restored FMU state. The outputs are computed in groups, each
 only when one of its variables is read: the state (q, qd), the dynamics (qdd, qdd_free, Minv), the tool
 pose (p_tip, rpy_tip) and the kinetic energy (E_kin); a read of q and qd evaluates no dynamics.
 """
@@ -20,7 +21,7 @@ from hydrocosim_fmu_core.physics import dynamics as dyn
 from hydrocosim_fmu_core.physics.integrators import integrate_rk43
 from hydrocosim_fmu_core.physics.kinematics import matrix_rpy
 
-MEMO_SIZE = 8  # states whose (factor of M, h) are kept: one step's stages and the step before's end state
+MEMO_SIZE = 8  # end states whose (factor of M, h) are kept by value; 0: no reuse at all
 MAX_SUBSTEPS = 2000  # per communication step: beyond, the inputs are no state of the mechanism's (a diverging
 # coupling's iterate): refused at once instead of integrated for seconds
 GROUPS = ("state", "dynamics", "pose", "energy")
@@ -51,14 +52,16 @@ class Mechanism(Slave):
     n_links = 3
     y = substep = None  # the state (q then qd) and the integrator's next substep, until initial_state
     links = gravity = at = None
+    last = (None, None)  # (the state evaluated last, the very object; its factor of M and h)
 
     def __init__(self, **kwargs):
-        self.memo = {}  # exact state (bytes) -> (Cholesky factor of M, h)
+        self.memo = {}  # exact end state (bytes) -> (Cholesky factor of M, h)
         self.fresh = []
         n = self.n_links
         self.names = {prefix: [f"{prefix}[{k}]" for k in range(1, n + 1)]
                       for prefix in ("q", "qd", "qdd", "qdd_free", "Minv", "Q", "K", "D", "dQdt")}
         self.names.update({prefix: [f"{prefix}[{j}]" for j in (1, 2, 3)] for prefix in ("p_tip", "rpy_tip")})
+        self.names["impedance"] = self.names["K"] + self.names["D"] + self.names["dQdt"]
         self.output_groups = output_groups(n)
         super().__init__(**kwargs)
 
@@ -66,7 +69,7 @@ class Mechanism(Slave):
         """What follows from the parameters: the chain and gravity (the memo kept while they are the same)."""
         links, gravity = chain(self.v, self.n_links)
         if not (self.links is not None and gravity == self.gravity and chain_data(links) == chain_data(self.links)):
-            self.memo = {}
+            self.memo, self.last = {}, (None, None)
         self.links, self.gravity = links, gravity
         self.key = struct.Struct(f"{2 * self.n_links}d").pack
 
@@ -87,18 +90,32 @@ class Mechanism(Slave):
         return [(v[k], v[d], v[r]) for k, d, r in zip(names["K"], names["D"], names["dQdt"])]
 
     def state_terms(self, y):
-        """(Cholesky factor of M(q), h(q, qd)) at the state y = (q, qd), evaluated once per exact state (eq. 7)."""
-        key = self.key(*y)
-        memo = self.memo
-        terms = memo.get(key)
-        if terms is None:
-            n = self.n_links
-            terms = dyn.factor_and_bias(self.links, y[:n], y[n:], self.gravity)
-            if MEMO_SIZE:
-                if len(memo) >= MEMO_SIZE:
-                    del memo[next(iter(memo))]
-                memo[key] = terms
+        """(Cholesky factor of M(q), h(q, qd)) at the state y = (q, qd) (eq. 7); the state evaluated last is
+        recognized as the same object (the integrator's stages and self.y are never changed in place)."""
+        last = self.last
+        if y is last[0]:
+            return last[1]
+        n = self.n_links
+        terms = dyn.factor_and_bias(self.links, y[:n], y[n:], self.gravity)
+        if MEMO_SIZE:
+            self.last = (y, terms)
         return terms
+
+    def recall(self, y):
+        """The terms of an end state kept by value (after a restored FMU state y is a copy) made the last."""
+        if MEMO_SIZE and y is not self.last[0]:
+            terms = self.memo.get(self.key(*y))
+            if terms is not None:
+                self.last = (y, terms)
+
+    def remember(self):
+        """The last state's terms (the end state's, after a step) kept by value."""
+        y, terms = self.last
+        if y is not None:
+            memo = self.memo
+            if len(memo) >= MEMO_SIZE:
+                del memo[next(iter(memo))]
+            memo[self.key(*y)] = terms
 
     def snapshot(self):
         """The state and torques the outputs are computed at (kept: a non-finite input leaves them)."""
@@ -134,9 +151,11 @@ class Mechanism(Slave):
     def advance(self, current_time, step_size):
         n = self.n_links
         tau, terms, solve = self.torques(), self.state_terms, dyn.factored_accelerations
-        imp, y0 = self.impedance(), list(self.y)
+        self.recall(self.y)
 
-        if any(x != 0.0 for joint in imp for x in joint):
+        if any(map(self.v.__getitem__, self.names["impedance"])):  # a value that is not 0.0 (NaN counts)
+            imp, y0 = self.impedance(), list(self.y)
+
             def rate(t, y):  # Q + dQdt (t - t0) + K (q - q0) + D (qd - qd0): each actuator across the step
                 dt = t - current_time
                 torque = [tau[k] + imp[k][2] * dt + imp[k][0] * (y[k] - y0[k]) + imp[k][1] * (y[n + k] - y0[n + k])
@@ -157,4 +176,5 @@ class Mechanism(Slave):
         if not all(math.isfinite(x) for x in y):
             return "joint state is not finite"
         self.y, self.substep = y, substep
+        self.remember()
         return None

@@ -86,6 +86,24 @@ def test_valve_flows_closed():
         assert hy.valve_flows(0.0, p1, p2, P_SUPPLY, P_TANK, MU, RHO) == (0.0, 0.0)
 
 
+def test_valve_interface_is_the_flows_and_conductances_to_the_bit():
+    """valve_interface, the cylinder's one evaluation of its valve, against valve_flows and orifice_conductance."""
+    rng = random.Random(11)
+    cases = [(u, rng.uniform(0.0, 2.0 * P_SUPPLY), rng.uniform(0.0, 2.0 * P_SUPPLY))
+             for u in (0.0, -0.0, 3e-7, -3e-7, 1e-9) for _ in range(40)]
+    cases += [(2e-7, P_SUPPLY, P_TANK), (-2e-7, P_SUPPLY - 0.5, P_TANK), (2e-7, P_SUPPLY + 1e3, P_TANK - 1e3)]
+    for u, p1, p2 in cases:
+        q1, q2, g1, g2 = hy.valve_interface(u, p1, p2, P_SUPPLY, P_TANK, MU, RHO)
+        src1, src2 = hy.valve_sources(u, P_SUPPLY, P_TANK)
+        assert (q1, q2) == hy.valve_flows(u, p1, p2, P_SUPPLY, P_TANK, MU, RHO)
+        assert g1 == hy.orifice_conductance(abs(u), src1, p1, MU, RHO)
+        assert g2 == hy.orifice_conductance(abs(u), src2, p2, MU, RHO)
+        if u and abs(src1 - p1) > 1.0:  # the conductance is the flow's slope (central difference)
+            d = 1e-3 * abs(src1 - p1)
+            slope = (hy.orifice_flow(abs(u), src1, p1 - d, MU, RHO) - hy.orifice_flow(abs(u), src1, p1 + d, MU, RHO))
+            assert g1 == pytest.approx(slope / (2.0 * d), rel=1e-5)
+
+
 def test_valve_flows_mirror_symmetry():
     """Reversing u swaps the roles of supply and tank for both chambers."""
     rng = random.Random(5)

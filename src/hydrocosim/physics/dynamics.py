@@ -17,7 +17,9 @@ from .kinematics import IDENTITY, joint_rotation
 from .linalg import (
     add,
     cholesky_factor,
+    cholesky_factor3,
     cholesky_substitute,
+    cholesky_substitute3,
     cross,
     dot,
     inverse_diagonal,
@@ -257,30 +259,34 @@ def planar_mass_and_bias(chain, q, qd, gravity=ZERO):
     ca, sa = 1.0, 0.0  # rotation of the parent frame in the base
     ox = oy = 0.0  # acceleration of the joint origin O_k at q'' = 0
     omega = 0.0  # angular rate of the parent link
-    sxs, sys_, forward = [0.0] * n, [0.0] * n, [None] * n
-    for k, (cp, sp, lx, ly, m, cx, cy, jo) in enumerate(chain.plane):
+    steps, forward = [], []  # O_{k+1} - O_k in the base frame; per link its force and data
+    k = 0
+    for cp, sp, lx, ly, m, cx, cy, jo in chain.plane:
         if k:  # O_k - O_{k-1} in the base frame, turning at the parent's rate
             sx, sy = ca * lx - sa * ly, sa * lx + ca * ly
-            sxs[k - 1], sys_[k - 1] = sx, sy
+            steps.append((sx, sy))
             o2 = omega * omega
             ox, oy = ox - o2 * sx, oy - o2 * sy
-        cq, sq = cos(q[k]), sin(q[k])
+        qk = q[k]
+        cq, sq = cos(qk), sin(qk)
         ck, sk = cp * cq - sp * sq, sp * cq + cp * sq  # C_k R_z(q_k) with C_k = R_z(psi_k)
         ca, sa = ca * ck - sa * sk, sa * ck + ca * sk
         omega += qd[k]
+        k += 1
         ex, ey = ca * cx - sa * cy, sa * cx + ca * cy  # C_k - O_k in the base frame
         o2 = omega * omega
         # the link's force m (a_C - g) with a_C = a_O - omega^2 (C_k - O_k)
-        forward[k] = (ex, ey, m * (ox - gx - o2 * ex), m * (oy - gy - o2 * ey), m, jo)
+        forward.append((ex, ey, m * (ox - gx - o2 * ex), m * (oy - gy - o2 * ey), m, jo))
     h = [0.0] * n
     mm = [[0.0] * n for _ in range(n)]
     fx = fy = torque = mc = bx = by = jc = 0.0  # the subtree beyond joint k+1, about O_{k+1}
     columns = []  # (j, Izz of subtree j about O_j, its first moment, O_j - O_{k+1}) for j > k
-    for k in reversed(range(n)):
+    k = n - 1
+    while True:
         ex, ey, lfx, lfy, m, jo = forward[k]
         row = mm[k]
-        if k + 1 < n:  # the subtree's force, moment, first moment and Izz moved from O_{k+1} to O_k
-            sx, sy = sxs[k], sys_[k]
+        if columns:  # the subtree's force, moment, first moment and Izz moved from O_{k+1} to O_k
+            sx, sy = steps[k]
             torque += sx * fy - sy * fx
             jc += 2.0 * (sx * bx + sy * by) + mc * (sx * sx + sy * sy)
             bx, by = bx + mc * sx, by + mc * sy
@@ -295,8 +301,10 @@ def planar_mass_and_bias(chain, q, qd, gravity=ZERO):
         jc, bx, by, mc = jc + jo, bx + m * ex, by + m * ey, mc + m
         h[k] = torque
         row[k] = jc
+        if not k:
+            return mm, h
         columns.append((k, jc, bx, by, 0.0, 0.0))
-    return mm, h
+        k -= 1
 
 
 def mass_and_bias(chain, q, qd, gravity=ZERO):
@@ -306,13 +314,13 @@ def mass_and_bias(chain, q, qd, gravity=ZERO):
 
 def factor_and_bias(chain, q, qd, gravity=ZERO):
     """(L, h): the Cholesky factor of M(q) = L L^T and h(q, q'), all that eq. 7 needs of a state."""
-    mm, h = mass_and_bias(chain, q, qd, gravity)
-    return cholesky_factor(mm), h
+    mm, h = (planar_mass_and_bias if chain.planar else spatial_mass_and_bias)(chain, q, qd, gravity)
+    return (cholesky_factor3 if chain.n == 3 else cholesky_factor)(mm), h
 
 
 def factored_accelerations(low, h, tau):
     """q'' = M^-1 (Q - h) from the Cholesky factor L of M (eq. 7)."""
-    return cholesky_substitute(low, [t - b for t, b in zip(tau, h)])
+    return (cholesky_substitute3 if len(h) == 3 else cholesky_substitute)(low, [t - b for t, b in zip(tau, h)])
 
 
 def factored_kinetic_energy(low, qd):
