@@ -93,9 +93,10 @@ class Slave(Fmi2Slave):
             self.fail(self.time, f"inconsistent initial configuration: {cause}")
 
     def do_step(self, current_time, step_size):
-        refusal = self.step_refusal(step_size) or self.nonfinite_inputs()
-        if refusal is None:
-            refusal = self.advance(current_time, step_size)
+        if self.initialized and not (self.terminated or self.problems or self.nonfinite) and 0.0 < step_size < math.inf:
+            refusal = self.advance(current_time, step_size)  # (what step_refusal and nonfinite_inputs check)
+        else:
+            refusal = self.step_refusal(step_size) or self.nonfinite_inputs() or self.advance(current_time, step_size)
         if refusal:
             return self.fail(current_time, refusal)
         self.time = current_time + step_size
@@ -183,15 +184,22 @@ class Slave(Fmi2Slave):
     def _refresh(self, group):
         """The outputs of the group brought up to date; with a non-finite input they keep their last values
         (never NaN; doStep refuses)."""
+        self._refresh_groups((group,))
+
+    def _refresh_groups(self, groups):
+        """_refresh of each of the groups."""
         if self.dirty and not self.nonfinite:
             if not self.initialized:  # initialization mode: the state follows the parameters
                 self.initial_state()
             self.snapshot()
             self.fresh = []
             self.dirty = False
-        if group not in self.fresh and not self.dirty:
-            self.compute_group(group)
-            self.fresh.append(group)
+        if not self.dirty:
+            fresh = self.fresh
+            for group in groups:
+                if group not in fresh:
+                    self.compute_group(group)
+                    fresh.append(group)
 
     def keep_outputs(self):
         """Before a non-finite input is written: every output group brought up to date at the last finite
@@ -257,8 +265,8 @@ class Slave(Fmi2Slave):
         return None
 
     def _accessors(self, vrs, kind, setting):
-        """(names, output groups read, whether a fixed parameter is among them) of a value-reference list,
-        checked once and kept; None if refused."""
+        """(names, output groups read, whether a fixed parameter is among them, {name: True} to mark them
+        written) of a value-reference list, checked once and kept; None if refused."""
         key = (kind, setting, tuple(vrs))
         found = self._checked.get(key)
         if found is None:
@@ -270,46 +278,63 @@ class Slave(Fmi2Slave):
                 self._checked.clear()
             names = [self.vars[vr].name for vr in vrs]
             groups = tuple(dict.fromkeys(self.group_of[n] for n in names if n in self.group_of))
-            found = self._checked[key] = (names, groups, not self.fixed.isdisjoint(names))
+            found = self._checked[key] = (names, groups, not self.fixed.isdisjoint(names), dict.fromkeys(names, True))
         return found
+
+    def get_real(self, vrs):
+        """fmi2GetReal; every Real value is a float (declare, setters, the models' own arithmetic)."""
+        found = self._checked.get((Real, False, tuple(vrs))) or self._accessors(vrs, Real, False)
+        if found is None:
+            return [0.0] * len(vrs)
+        self._bring_up_to_date(found[1])
+        return list(map(self.v.__getitem__, found[0]))
 
     def _get(self, vrs, kind):
         found = self._accessors(vrs, kind, False)
         if found is None:
             return [_ZERO[kind]] * len(vrs)
-        names, groups, _ = found
-        for group in groups:
-            if self.dirty or group not in self.fresh:
-                self._refresh(group)
-        v = self.v
-        if kind is Real:  # every Real value is a float (declare, setters, the models' own arithmetic)
-            return [v[name] for name in names]
-        cast = _CAST[kind]
-        return [cast(v[name]) for name in names]
+        self._bring_up_to_date(found[1])
+        cast, v = _CAST[kind], self.v
+        return [cast(v[name]) for name in found[0]]
+
+    def _bring_up_to_date(self, groups):
+        """The output groups read brought up to date where due."""
+        if self.dirty:
+            self._refresh_groups(groups)
+        else:
+            fresh = self.fresh
+            for group in groups:
+                if group not in fresh:
+                    self._refresh_groups(groups)
+                    return
+
+    def set_real(self, vrs, values):
+        """fmi2SetReal."""
+        found = self._checked.get((Real, True, tuple(vrs))) or self._accessors(vrs, Real, True)
+        if found is None:
+            return
+        total = sum(values)  # finite unless a value is inf or nan (or the sum overflows: then a scan finds none)
+        if total - total != 0.0:
+            self.keep_outputs()
+        self._write(found, values)
+        if self.nonfinite or total - total != 0.0:
+            self.scan_inputs()
 
     def _set(self, vrs, values, kind):
         found = self._accessors(vrs, kind, True)
-        if found is None:
-            return
-        names, _, fixed = found
-        if kind is Real:
-            total = sum(values)  # finite unless a value is inf or nan (or the sum overflows: then a scan finds none)
-            if total - total != 0.0:
-                self.keep_outputs()
+        if found is not None:
+            self._write(found, values)
+
+    def _write(self, found, values):
+        """The values written to the checked variables (a fixed parameter after initialization refused)."""
+        names, _, fixed, written = found
         if fixed and self.initialized:  # FMI 2.0: a fixed parameter cannot change after initialization
             for name, value in zip(names, values):
                 self.vars_setter[name](value)
             return
-        v, written = self.v, self.written
-        for name, value in zip(names, values):
-            v[name] = value
-            written[name] = True
+        self.v.update(zip(names, values))
+        self.written.update(written)
         self.dirty = True
-        if kind is Real and (self.nonfinite or total - total != 0.0):
-            self.scan_inputs()
-
-    def get_real(self, vrs):
-        return self._get(vrs, Real)
 
     def get_integer(self, vrs):
         return self._get(vrs, Integer)
@@ -319,9 +344,6 @@ class Slave(Fmi2Slave):
 
     def get_string(self, vrs):
         return self._get(vrs, String)
-
-    def set_real(self, vrs, values):
-        self._set(vrs, values, Real)
 
     def set_integer(self, vrs, values):
         self._set(vrs, values, Integer)

@@ -61,7 +61,8 @@ class Mechanism(Slave):
         self.names = {prefix: [f"{prefix}[{k}]" for k in range(1, n + 1)]
                       for prefix in ("q", "qd", "qdd", "qdd_free", "Minv", "Q", "K", "D", "dQdt")}
         self.names.update({prefix: [f"{prefix}[{j}]" for j in (1, 2, 3)] for prefix in ("p_tip", "rpy_tip")})
-        self.names["impedance"] = self.names["K"] + self.names["D"] + self.names["dQdt"]
+        joined = {"y": ("q", "qd"), "tip": ("p_tip", "rpy_tip"), "impedance": ("K", "D", "dQdt")}
+        self.names.update({name: sum((self.names[p] for p in parts), []) for name, parts in joined.items()})
         self.output_groups = output_groups(n)
         super().__init__(**kwargs)
 
@@ -123,12 +124,10 @@ class Mechanism(Slave):
 
     def compute_group(self, group):
         """The outputs of one group at the state and torques self.at."""
-        n, v, names = self.n_links, self.v, self.names
+        v, names = self.v, self.names
         y, tau = self.at
-        q, qd = y[:n], y[n:]
         if group == "state":
-            v.update(zip(names["q"], q))
-            v.update(zip(names["qd"], qd))
+            v.update(zip(names["y"], y))
         elif group == "dynamics":
             low, h = self.state_terms(y)
             qdd, compliance = dyn.factored_accelerations(low, h, tau), dyn.compliance_of(low)
@@ -136,11 +135,10 @@ class Mechanism(Slave):
             v.update(zip(names["Minv"], compliance))
             v.update(zip(names["qdd_free"], [a - c * t for a, c, t in zip(qdd, compliance, tau)]))
         elif group == "pose":
-            position, rotation = dyn.tip_pose(self.links, q)
-            v.update(zip(names["p_tip"], position))
-            v.update(zip(names["rpy_tip"], matrix_rpy(rotation)))
+            position, rotation = dyn.tip_pose(self.links, y[:self.n_links])
+            v.update(zip(names["tip"], position + matrix_rpy(rotation)))
         else:
-            v["E_kin"] = dyn.factored_kinetic_energy(self.state_terms(y)[0], qd)
+            v["E_kin"] = dyn.factored_kinetic_energy(self.state_terms(y)[0], y[self.n_links:])
 
     def compute_outputs(self):
         """Every output at the current state and torques."""

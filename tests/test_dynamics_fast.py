@@ -1,7 +1,8 @@
 """The fast path of eq. 7 and what the Mechanism FMU builds on it.
 
 - planar_mass_and_bias and spatial_mass_and_bias against the generic CRBA (composite_mass_matrix) and
-  RNEA (rnea with q'' = 0), n = 1, 3, 10, planar and spatial chains, payload and gravity;
+  RNEA (rnea with q'' = 0), n = 1, 3, 10, planar and spatial chains, payload and gravity; the unrolled
+  planar recursion against the loop, bit for bit;
 - the Cholesky factor, its solves, diag M^-1 and T = 1/2 |L^T qd|^2 against numpy and the link velocities;
 - the RK4(3) pair: its orders, its error control, its first substep after a cut one;
 - the FMU: reuse of the state's terms gives the same bits as no reuse, a read of q and qd evaluates no
@@ -17,7 +18,7 @@ import pytest
 from fmu_helpers import Single
 from hydrocosim.build import build_fmu
 from hydrocosim.physics import dynamics as dyn
-from hydrocosim.physics import integrators, linalg
+from hydrocosim.physics import integrators, linalg, unrolled
 from hydrocosim.physics import kinematics as kin
 from mujoco_chain import PLANAR, SPATIAL, random_chain
 
@@ -87,6 +88,23 @@ def test_fast_mass_matrix_and_bias_equal_the_generic_algorithms(n, kind):
             qdd, minv = dyn.forward_dynamics_and_compliance(chain, q, qd, tau, g)
             assert relative(qdd, qdd_ref) <= 1e-10
             assert relative(minv, np.diag(np.linalg.inv(m_ref))) <= 1e-10
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 7, unrolled.MAX_LINKS])
+def test_unrolled_planar_recursion_gives_the_loops_bits(n):
+    """The generated straight-line recursion against the loop: the same floats, signed zeros included, on
+    yawed planar chains with zeros (and negative zeros) among the angles, rates and gravity."""
+    rng = np.random.default_rng(70 + n)
+    fast = unrolled.planar_mass_and_bias_for(n)
+    for chain in (yawed_planar(rng, n), loaded(rng, n, PLANAR)):
+        assert chain.recursion is fast
+        for _ in range(60):
+            pick = lambda size: [float(rng.choice([0.0, -0.0, rng.uniform(-3.0, 3.0)])) for _ in range(size)]  # noqa: E731
+            q, qd, g = pick(n), pick(n), tuple(pick(2)) + (-9.81,)
+            assert repr(fast(chain, q, qd, g)) == repr(dyn.planar_mass_and_bias(chain, q, qd, g))
+    longer = yawed_planar(rng, unrolled.MAX_LINKS + 1)
+    assert longer.recursion is dyn.planar_mass_and_bias  # beyond MAX_LINKS the loop itself
+    assert loaded(rng, n, SPATIAL).recursion is dyn.spatial_mass_and_bias
 
 
 @pytest.mark.parametrize("n,kind", CASES, ids=CASE_IDS)

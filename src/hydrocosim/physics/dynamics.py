@@ -9,7 +9,8 @@ in 3-vector and 3x3 algebra, and the fast path the FMU steps with (`mass_and_bia
 one pass out and one pass back along the chain giving M and h together, scalar algebra inline, the
 constant data of every link prepared once per Chain (`Chain.links`). A chain whose joint axes are all
 parallel to the base Z (every C_k a rotation about Z, as in the paper's arm) takes the planar form of
-the same recursions (`planar_mass_and_bias`); any other the spatial one (`spatial_mass_and_bias`).
+the same recursions (`planar_mass_and_bias`, stepped with in its unrolled form, physics.unrolled); any
+other the spatial one (`spatial_mass_and_bias`). Each Chain keeps the one it takes (`Chain.recursion`).
 """
 import math
 
@@ -31,6 +32,7 @@ from .linalg import (
     sub,
     tmatvec,
 )
+from .unrolled import MAX_LINKS, planar_mass_and_bias_for
 
 Z = (0.0, 0.0, 1.0)
 ZERO = (0.0, 0.0, 0.0)
@@ -60,6 +62,9 @@ class Chain:
         # planar form: C_k = R_z(psi_k) as (cos, sin), L_{k-1} and c_k in the plane, m_k, Izz_k about O_k
         self.plane = tuple((c[0][0], c[1][0], off[0], off[1], m, com[0], com[1], link[18]) for c, off, m, com, link
                            in zip(self.axes, self.offsets, self.masses, self.coms, self.links))
+        # (chain, q, qd, gravity) -> (M, h): the planar recursion (unrolled up to MAX_LINKS), else the spatial one
+        self.recursion = ((planar_mass_and_bias_for(self.n) if self.n <= MAX_LINKS else planar_mass_and_bias)
+                          if self.planar else spatial_mass_and_bias)
 
 
 def turns_about_z(c):
@@ -309,12 +314,12 @@ def planar_mass_and_bias(chain, q, qd, gravity=ZERO):
 
 def mass_and_bias(chain, q, qd, gravity=ZERO):
     """(M(q), h(q, q')) of eq. 7 by the fast path: planar when every joint axis is the base Z, else spatial."""
-    return (planar_mass_and_bias if chain.planar else spatial_mass_and_bias)(chain, q, qd, gravity)
+    return chain.recursion(chain, q, qd, gravity)
 
 
 def factor_and_bias(chain, q, qd, gravity=ZERO):
     """(L, h): the Cholesky factor of M(q) = L L^T and h(q, q'), all that eq. 7 needs of a state."""
-    mm, h = (planar_mass_and_bias if chain.planar else spatial_mass_and_bias)(chain, q, qd, gravity)
+    mm, h = chain.recursion(chain, q, qd, gravity)
     return (cholesky_factor3 if chain.n == 3 else cholesky_factor)(mm), h
 
 

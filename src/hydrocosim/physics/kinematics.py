@@ -136,12 +136,13 @@ def stroke_kinematics(q, arm, b, d):
     """(s_k, s'_k, s''_k) of eq. 6 from arm = joint_frame_arm(a_k, L_k, C_k), in closed form."""
     v0, v1, v2 = arm
     cq, sq = math.cos(q), math.sin(q)
-    r = (b[0] - (cq * v0 + sq * v1), b[1] - (cq * v1 - sq * v0), b[2] - v2)
-    r1 = (cq * v1 - sq * v0, -(cq * v0 + sq * v1), 0.0)  # T' w = -dr/dq
-    r2 = (-(cq * v0 + sq * v1), sq * v0 - cq * v1, 0.0)  # T'' w = -d2r/dq2
-    length = norm(r)
+    rx, ry, rz = b[0] - (cq * v0 + sq * v1), b[1] - (cq * v1 - sq * v0), b[2] - v2  # r
+    t0, t1 = cq * v1 - sq * v0, -(cq * v0 + sq * v1)  # T' w = -dr/dq (in the plane)
+    u0, u1 = -(cq * v0 + sq * v1), sq * v0 - cq * v1  # T'' w = -d2r/dq2 (in the plane)
+    length = math.sqrt(rx * rx + ry * ry + rz * rz)
     if not length > MIN_HINGE_DISTANCE:
         raise ValueError(f"cylinder hinges coincide: |r_k| < {MIN_HINGE_DISTANCE:g} m")
-    rr1 = -dot(r, r1)
+    z = rz * 0.0  # the z term of r . T'w and r . T''w, kept: it sets the sign of a zero sum
+    rr1 = -(rx * t0 + ry * t1 + z)
     return (length - d, rr1 / length,
-            (dot(r1, r1) - dot(r, r2)) / length - rr1 * rr1 / (length * length * length))
+            (t0 * t0 + t1 * t1 - (rx * u0 + ry * u1 + z)) / length - rr1 * rr1 / (length * length * length))
