@@ -4,11 +4,12 @@
 
 In one process, on one private FMU set: the seed scenario (scenarios/seed_three_link.toml) at its defaults
 (4 s at 1 ms, Gauss-Seidel, extrapolation 2; --stop, --step, --algorithm, --extrapolation, --propagation
-override them) through hydrocosim.master.co_simulate, twice:
-- counted: every FMU call of the steps wrapped (hydrocosim.fmi2.FmuInstance's methods), giving the call
+override them) through hydrocosim.master.co_simulate:
+- counted, once: every FMU call of the steps wrapped (hydrocosim.fmi2.FmuInstance's methods), giving the call
   pattern (set_real/get_real/do_step calls and values per instance and step) and the time inside each kind;
-- timed: only the clock of the stepping phase (first step to the end), giving each instance's time inside
-  its calls (FmuInstance.fmu_time) and the master's own time (wall - time inside FMU calls).
+- timed, best of --repeat (the fastest per step, as the floor's): only the clock of the stepping phase
+  (first step to the end), giving each instance's time inside its calls (FmuInstance.fmu_time) and the
+  master's own time (wall - time inside FMU calls).
 Then the floor (best of --repeat): the counted calls replayed in order on no-op pythonfmu FMUs
 (benchmarks/noop_fmu.py, one instance per unit, fmpy's FMU2Slave as the master calls it), each call timed,
 and the master itself run on a mirror of the scenario in which every unit is a no-op FMU.
@@ -47,17 +48,20 @@ from hydrocosim.scenario import load_scenario
 EXAMPLES = ("excavator", "forestry")
 
 
-def real_runs(env, system, overrides):
-    """The counted run and the timed run of the system: (Probe with calls, run), (Probe, run)."""
+def real_runs(env, system, overrides, repeat):
+    """The counted run and the timed runs of the system: (Probe with calls, run), (Probe, the last run, the
+    index of the fastest run per step: the same statistic as the floor's, best of repeat)."""
     counted = Probe(calls=True)
     with counted.installed():
         log(f"{system}: counted run (every FMU call wrapped)")
         run_c = run_master(env.load(system, **overrides))
     timed = Probe()
     with timed.installed():
-        log(f"{system}: timed run")
-        run_t = run_master(env.load(system, **overrides))
-    return (counted, run_c), (timed, run_t)
+        log(f"{system}: timed runs, best of {repeat}")
+        for _ in range(repeat):
+            run_t = run_master(env.load(system, **overrides))
+    best = min(range(len(timed.runs)), key=lambda i: timed.stepping(i)[0] / max(timed.stepping(i)[2], 1))
+    return (counted, run_c), (timed, run_t, best)
 
 
 def noop_floor(env, sc, calls, overrides, repeat):
@@ -90,12 +94,12 @@ def noop_floor(env, sc, calls, overrides, repeat):
 def measure(env, system, overrides, repeat):
     """Everything one system's tables need, per step (seconds)."""
     sc = env.load(system, **overrides)
-    (counted, run_c), (timed, run_t) = real_runs(env, system, overrides)
+    (counted, run_c), (timed, run_t, best) = real_runs(env, system, overrides, repeat)
     steps_c = counted.runs[-1]["steps"]
     pattern, uniform = call_pattern(counted.calls, steps_c)
     log(f"{system}: no-op floor, best of {repeat}")
     floor = noop_floor(env, sc, counted.calls, overrides, repeat)
-    wall, inside, steps = timed.stepping()
+    wall, inside, steps = timed.stepping(best)
     m_wall, m_inside, m_steps = floor["mirror"]
     return {"system": system, "sc": sc, "steps": steps, "status": run_t["status"], "uniform": uniform,
             "same_calls": floor["same_calls"], "pattern": pattern,
@@ -220,7 +224,8 @@ def main():
     parser.add_argument("--algorithm", default=None)
     parser.add_argument("--extrapolation", type=int, default=None)
     parser.add_argument("--propagation", default=None)
-    parser.add_argument("--repeat", type=int, default=3, help="repeats of the no-op floor, best kept")
+    parser.add_argument("--repeat", type=int, default=3, help="repeats of the timed run and the no-op floor, "
+                        "the best of each kept")
     parser.add_argument("--examples", action="store_true", help="also the examples' real-time factor")
     parser.add_argument("--chain10", action="store_true", help="also a generated 10-link chain")
     parser.add_argument("--out", default=None, help="also write the tables to OUT/bench_floor.md")

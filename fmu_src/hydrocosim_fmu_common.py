@@ -184,22 +184,7 @@ class Slave(Fmi2Slave):
     def _refresh(self, group):
         """The outputs of the group brought up to date; with a non-finite input they keep their last values
         (never NaN; doStep refuses)."""
-        self._refresh_groups((group,))
-
-    def _refresh_groups(self, groups):
-        """_refresh of each of the groups."""
-        if self.dirty and not self.nonfinite:
-            if not self.initialized:  # initialization mode: the state follows the parameters
-                self.initial_state()
-            self.snapshot()
-            self.fresh = []
-            self.dirty = False
-        if not self.dirty:
-            fresh = self.fresh
-            for group in groups:
-                if group not in fresh:
-                    self.compute_group(group)
-                    fresh.append(group)
+        self._bring_up_to_date((group,))
 
     def keep_outputs(self):
         """Before a non-finite input is written: every output group brought up to date at the last finite
@@ -298,15 +283,20 @@ class Slave(Fmi2Slave):
         return [cast(v[name]) for name in found[0]]
 
     def _bring_up_to_date(self, groups):
-        """The output groups read brought up to date where due."""
+        """_refresh of each of the groups."""
         if self.dirty:
-            self._refresh_groups(groups)
-        else:
-            fresh = self.fresh
-            for group in groups:
-                if group not in fresh:
-                    self._refresh_groups(groups)
-                    return
+            if self.nonfinite:  # the outputs keep their values at the last finite inputs
+                return
+            if not self.initialized:  # initialization mode: the state follows the parameters
+                self.initial_state()
+            self.snapshot()
+            self.fresh = []
+            self.dirty = False
+        fresh = self.fresh
+        for group in groups:
+            if group not in fresh:
+                self.compute_group(group)
+                fresh.append(group)
 
     def set_real(self, vrs, values):
         """fmi2SetReal."""
