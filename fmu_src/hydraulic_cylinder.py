@@ -137,13 +137,8 @@ class HydraulicCylinder(Slave):
             v["Qv1"], v["Qv2"], v["u_spool"], v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = q1, q2, u, 0.0, 0.0, 0.0
             net, moduli, conductances = (q1, q2), (v["E"], v["E"]), (g1, g2)
         # across a step each chamber is a spring E F^2 s'^2 / V relaxing through its valve (Maxwell)
-        springs, damp, rate_q = [], 0.0, 0.0
-        if min(vols) > 0.0:
-            for e, vol, area, g, flow in zip(moduli, vols, (v["F1"], v["F2"]), conductances, (net[0], -net[1])):
-                ramp, accel = hyd.relaxation_weights(e * g / vol, self.last_step)
-                springs.append(e * area * area / vol * ramp)
-                damp -= e * area * area / vol * self.last_step * accel * sp * sp
-                rate_q += sp * e * area * flow / vol * ramp
+        springs, damp, rate_q = hyd.relaxing_chambers(moduli, vols, (v["F1"], v["F2"]), conductances,
+                                                      (net[0], -net[1]), self.last_step, sp)
         v["dQ_dq"] = hyd.locked_stiffness(v["N"], sp, spp, springs) + k_rod * sp * sp
         v["dQ_dqd"] = damp + c_rod * sp * sp
         v["dQ_dt"] = rate_q

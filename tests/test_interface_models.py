@@ -35,6 +35,28 @@ def test_relaxation_weights_carry_the_maxwell_impulse(x):
     assert 0.0 < w <= 1.0 and a >= 0.0
 
 
+def test_relaxing_chambers_closed_valves_are_pure_springs_and_each_chamber_adds_its_own_terms():
+    """With the valves shut (G = 0) a chamber is the spring E F^2 / V and a constant inflow moves the force at
+    s' E F Qin / V, with no damping; open, the two chambers' terms are each relaxation_weights' own; a volume
+    that is not positive gives no terms."""
+    moduli, vols, areas, flows, h, sp = (1.3e9, 1.1e9), (8e-5, 6e-5), (3.14e-4, 2.34e-4), (2e-5, -1e-5), 1e-3, 0.27
+    springs, damp, rate = hyd.relaxing_chambers(moduli, vols, areas, (0.0, 0.0), flows, h, sp)
+    for spring, e, v, f in zip(springs, moduli, vols, areas):
+        assert spring == pytest.approx(e * f * f / v, rel=1e-15)
+    assert damp == 0.0
+    assert rate == pytest.approx(sum(sp * e * f * q / v for e, v, f, q in zip(moduli, vols, areas, flows)), rel=1e-14)
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        g = tuple(rng.uniform(0.0, 3e-10, 2))
+        springs, damp, rate = hyd.relaxing_chambers(moduli, vols, areas, g, flows, h, sp)
+        weights = [hyd.relaxation_weights(e * gi / v, h) for e, gi, v in zip(moduli, g, vols)]
+        k = [e * f * f / v for e, f, v in zip(moduli, areas, vols)]
+        assert springs == pytest.approx([ki * w for ki, (w, _) in zip(k, weights)], rel=1e-14)
+        assert damp == pytest.approx(-sum(ki * h * a * sp * sp for ki, (_, a) in zip(k, weights)), rel=1e-13)
+        assert damp < 0.0 and all(0.0 < s <= ki for s, ki in zip(springs, k))  # relaxing: softer, damped
+    assert hyd.relaxing_chambers(moduli, (8e-5, 0.0), areas, (1e-10, 1e-10), flows, h, sp) == ([], 0.0, 0.0)
+
+
 @pytest.mark.parametrize("n", [1, 3, 6])
 def test_joint_compliance_is_the_inverse_mass_matrix_diagonal(n):
     rng = np.random.default_rng(n)

@@ -85,6 +85,22 @@ def relaxation_weights(rate, h):
     return w, 2.0 * c - w / 3.0
 
 
+def relaxing_chambers(moduli, vols, areas, conductances, inflows, h, s_prime):
+    """(springs, D, R) of both chambers across a step h: each a spring k = E F^2 / V relaxing through its valve
+    (relaxation_weights at the rate E G / V), modelled as dQ = K dq + D dqd + R t: the springs k w_ramp (for
+    locked_stiffness), D = -sum k h w_accel s'^2 and R = sum s' E F Qin / V w_ramp (Qin: into chamber 1, out of
+    chamber 2); nothing where a volume is not positive."""
+    (e1, e2), (v1, v2), (f1, f2), (g1, g2), (q1, q2) = moduli, vols, areas, conductances, inflows
+    if not (v1 > 0.0 and v2 > 0.0):
+        return [], 0.0, 0.0
+    ramp1, accel1 = relaxation_weights(e1 * g1 / v1, h)
+    ramp2, accel2 = relaxation_weights(e2 * g2 / v2, h)
+    k1, k2 = e1 * f1 * f1 / v1, e2 * f2 * f2 / v2
+    damp = 0.0 - k1 * h * accel1 * s_prime * s_prime - k2 * h * accel2 * s_prime * s_prime
+    rate = 0.0 + s_prime * e1 * f1 * q1 / v1 * ramp1 + s_prime * e2 * f2 * q2 / v2 * ramp2
+    return [k1 * ramp1, k2 * ramp2], damp, rate
+
+
 def implicit_orifice_stage(rhs, beta, rate, k, p_src, w):
     """Solve p - beta*rate*(k sign(p_src-p) sqrt|p_src-p| + w) = rhs for p in closed form.
 
