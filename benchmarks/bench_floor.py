@@ -7,12 +7,12 @@ In one process, on one private FMU set: the seed scenario (scenarios/seed_three_
 override them) through hydrocosim.master.co_simulate:
 - counted, once: every FMU call of the steps wrapped (hydrocosim.fmi2.FmuInstance's methods), giving the call
   pattern (set_real/get_real/do_step calls and values per instance and step) and the time inside each kind;
-- timed, best of --repeat (the fastest per step, as the floor's): only the clock of the stepping phase
-  (first step to the end), giving each instance's time inside its calls (FmuInstance.fmu_time) and the
-  master's own time (wall - time inside FMU calls).
-Then the floor (best of --repeat): the counted calls replayed in order on no-op pythonfmu FMUs
-(benchmarks/noop_fmu.py, one instance per unit, fmpy's FMU2Slave as the master calls it), each call timed,
-and the master itself run on a mirror of the scenario in which every unit is a no-op FMU.
+- the floor's replay (best of --repeat): the counted calls replayed in order on no-op pythonfmu FMUs
+  (benchmarks/noop_fmu.py, one instance per unit, fmpy's FMU2Slave as the master calls it), each call timed;
+- timed, best of --repeat each, in turn with the floor itself, the master on a mirror of the scenario in
+  which every unit is a no-op FMU: only the clock of the stepping phase (first step to the end), giving
+  each instance's time inside its calls (FmuInstance.fmu_time) and the master's own time (wall - time
+  inside FMU calls).
 
 Prints a header line (machine, Python, settings), then per instance: microseconds per communication step
 inside its calls against its no-op floor; the whole run's wall time against the floor's (the master on
@@ -48,25 +48,19 @@ from hydrocosim.scenario import load_scenario
 EXAMPLES = ("excavator", "forestry")
 
 
-def real_runs(env, system, overrides, repeat):
-    """The counted run and the timed runs of the system: (Probe with calls, run), (Probe, the last run, the
-    index of the fastest run per step: the same statistic as the floor's, best of repeat)."""
+def counted_run(env, system, overrides):
+    """The run with every FMU call wrapped: (Probe with the calls, the run)."""
     counted = Probe(calls=True)
     with counted.installed():
         log(f"{system}: counted run (every FMU call wrapped)")
-        run_c = run_master(env.load(system, **overrides))
-    timed = Probe()
-    with timed.installed():
-        log(f"{system}: timed runs, best of {repeat}")
-        for _ in range(repeat):
-            run_t = run_master(env.load(system, **overrides))
-    best = min(range(len(timed.runs)), key=lambda i: timed.stepping(i)[0] / max(timed.stepping(i)[2], 1))
-    return (counted, run_c), (timed, run_t, best)
+        run = run_master(env.load(system, **overrides))
+    return counted, run
 
 
-def noop_floor(env, sc, calls, overrides, repeat):
-    """Best of repeat: the replayed calls (timed per instance, and untimed: the bare loop) and the master on
-    the no-op mirror: {'replay': {instance: s}, 'bare': s, 'mirror': (wall s, {instance: s}, steps)}."""
+def noop_replay(env, sc, calls, overrides, repeat):
+    """Best of repeat: the replayed calls on no-op FMUs (timed per instance, and untimed: the bare loop); the
+    mirror scenario (every unit a no-op FMU) and whether the master makes the same calls on it:
+    {'replay': {instance: s}, 'bare': s, 'mirror': path, 'same_calls': bool}."""
     h = sc.settings.step
     units = NoopUnits(env.noop, list(sc.instances))
     try:
@@ -83,24 +77,37 @@ def noop_floor(env, sc, calls, overrides, repeat):
         run_master(load_scenario(mirror, **{**overrides, "stop_time": 12 * h}))
     steps = probe.runs[-1]["steps"]
     same = sorted(c[1:4] for c in probe.calls) == sorted(c[1:4] for c in calls if c[0] < steps)
-    probe = Probe()
-    with probe.installed():
-        for _ in range(repeat):
+    return {"replay": replay, "bare": bare, "mirror": mirror, "same_calls": same}
+
+
+def fastest(probe):
+    """The probe's run with the least wall time per step: (wall s, {instance: s inside its calls}, steps)."""
+    return min((probe.stepping(i) for i in range(len(probe.runs))), key=lambda r: r[0] / max(r[2], 1))
+
+
+def timed_runs(env, system, mirror, overrides, repeat):
+    """The system and the master on its no-op mirror, run in turn (a drift of the machine's speed falls on
+    both), each timed over its stepping phase: (the fastest real run, the last real run, the fastest mirror run)."""
+    real, noop = Probe(), Probe()
+    log(f"{system}: timed runs and the master on no-op FMUs in turn, best of {repeat} each")
+    for _ in range(repeat):
+        with real.installed():
+            run = run_master(env.load(system, **overrides))
+        with noop.installed():
             run_master(load_scenario(mirror, **overrides))
-    best = min(range(len(probe.runs)), key=lambda i: probe.stepping(i)[0] / max(probe.stepping(i)[2], 1))
-    return {"replay": replay, "bare": bare, "mirror": probe.stepping(best), "same_calls": same}
+    return fastest(real), run, fastest(noop)
 
 
 def measure(env, system, overrides, repeat):
     """Everything one system's tables need, per step (seconds)."""
     sc = env.load(system, **overrides)
-    (counted, run_c), (timed, run_t, best) = real_runs(env, system, overrides, repeat)
+    counted, _ = counted_run(env, system, overrides)
     steps_c = counted.runs[-1]["steps"]
     pattern, uniform = call_pattern(counted.calls, steps_c)
     log(f"{system}: no-op floor, best of {repeat}")
-    floor = noop_floor(env, sc, counted.calls, overrides, repeat)
-    wall, inside, steps = timed.stepping(best)
-    m_wall, m_inside, m_steps = floor["mirror"]
+    floor = noop_replay(env, sc, counted.calls, overrides, repeat)
+    (wall, inside, steps), run_t, (m_wall, m_inside, m_steps) = timed_runs(env, system, floor["mirror"],
+                                                                             overrides, repeat)
     return {"system": system, "sc": sc, "steps": steps, "status": run_t["status"], "uniform": uniform,
             "same_calls": floor["same_calls"], "pattern": pattern,
             "inside": {n: t / steps for n, t in inside.items()},
