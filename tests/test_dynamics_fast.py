@@ -320,6 +320,31 @@ def test_reuse_of_the_state_terms_gives_the_same_bits(fmu_dir, monkeypatch):
     assert calls[0] == 4 * 60 + 1 and calls[1] == (5 + 2) * 60  # 4 a step; without reuse 5 + 2 for the outputs
 
 
+def test_a_step_taken_again_from_a_restored_state_recalls_its_first_stage(fmu_dir, monkeypatch):
+    """The iterative scheme's pattern: save the state, step, restore, step again with other torques. The
+    restored state is a copy, so the end state's terms come back by value: again 4 evaluations, not 5, and
+    the same bits as a fresh instance taking that step."""
+    path = build_fmu("Mechanism", 3, fmu_dir)
+    with Single(path, parameters=SEED_Q0) as arm, Single(path, parameters=SEED_Q0, name="fresh") as fresh:
+        for unit in (arm, fresh):
+            drive(unit, 3)
+        counts = counting(monkeypatch, fmu_globals()["dyn"], ["factor_and_bias"])
+        saved = arm.slave.get_state()
+        arm.set(seed_torques(arm.time))
+        arm.step(1e-3)
+        arm.slave.set_state(saved)
+        arm.time -= 1e-3
+        counts["factor_and_bias"] = 0
+        other = {"Q[1]": 7.0, "Q[2]": 2.0, "Q[3]": -1.0}
+        arm.set(other)
+        arm.step(1e-3)
+        assert counts["factor_and_bias"] == 4
+        fresh.set(other)
+        fresh.step(1e-3)
+        assert arm.get(*OUTPUTS) == fresh.get(*OUTPUTS)  # exact
+        arm.slave.free_state(saved)
+
+
 def test_reading_q_and_qd_evaluates_no_dynamics(fmu_dir, monkeypatch):
     path = build_fmu("Mechanism", 3, fmu_dir)
     with Single(path, parameters=SEED_Q0) as arm:
