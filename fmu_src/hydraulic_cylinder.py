@@ -77,10 +77,6 @@ class HydraulicCylinder(Slave):
 
     output_groups = OUTPUT_GROUPS
 
-    def compute_outputs(self):
-        for group in ("force", "flow", "port"):
-            self.compute_group(group)
-
     def compute_group(self, group):
         """A group's outputs, with the groups it is computed from (force, then flow, then port) where due."""
         for needed in PREREQUISITES[group]:
@@ -102,7 +98,7 @@ class HydraulicCylinder(Slave):
             s, sp, spp = self.kinematics(q)
         except ValueError:  # hinges coincide at this q: no force direction; doStep refuses such a q
             s, sp, spp = -v["d"], 0.0, 0.0
-        p1, p2 = (self.p1, self.p2) if self.predicted is None else self.pressures(s)
+        p1, p2 = self.pressures(s)
         v["s"], v["s_prime"], v["sd"] = s, sp, sp * qd
         v["p1"], v["p2"] = p1, p2
         n = kin.rod_force(p1, p2, v["F1"], v["F2"])
@@ -113,7 +109,7 @@ class HydraulicCylinder(Slave):
             n_stop = n_fric = k_rod = c_rod = 0.0
         v["N_stop"], v["N_fric"], v["N"] = n_stop, n_fric, n
         v["Q"] = kin.generalized_force(n, sp)
-        v["vol1"], v["vol2"] = cylinder.volumes(v, s, self.general)
+        v["vol1"], v["vol2"] = self.volumes(s)
         self.at = (s, sp, spp, k_rod, c_rod)
 
     def flow_outputs(self):
@@ -197,23 +193,23 @@ class HydraulicCylinder(Slave):
         v = self.v
         if v["p_s"] < 0.0:
             return f"input p_s = {v['p_s']:.6g} Pa is negative: a supply pressure, or 0 (unconnected: p_supply)"
-        ps = self.use_supply()
+        self.use_supply()
         q, qd = self.joint()
         try:
             s, sp, _ = self.kinematics(q)
         except ValueError as error:
             return f"{error} at q = {q:.6g} rad"
-        vol1, vol2 = cylinder.volumes(v, s, self.general)
-        if not (vol1 > 0.0 and vol2 > 0.0):
-            return cylinder.volume_problem(vol1, vol2, s, q)
-        if self.predicted is not None:
-            self.p1, self.p2 = self.pressures(s)
-            self.predicted = None
+        vol1, vol2 = self.volumes(s)
+        cause = cylinder.volume_problem(vol1, vol2, s, q)
+        if cause:
+            return cause
+        self.p1, self.p2 = self.pressures(s)
+        self.predicted = None
         try:
             if v["Minv"] > 0.0:
                 p1, p2, subs, spool = self.step_with_joint(step_size, q, qd, sp, vol1, vol2)
             else:
-                p1, p2, subs, spool = self.step_held(step_size, s, sp * qd, ps=ps)
+                p1, p2, subs, spool = self.step_held(step_size, s, sp * qd)
         except (ArithmeticError, ValueError, OverflowError) as error:
             return f"pressure integration failed: {error}"
         if not (math.isfinite(p1) and math.isfinite(p2) and (not spool or all(math.isfinite(x) for x in spool))):
@@ -239,9 +235,8 @@ class HydraulicCylinder(Slave):
         return (self.p1 - e1 * math.log(vol1 / self.predicted[0]),
                 self.p2 - e2 * math.log(vol2 / self.predicted[1]))
 
-    def step_held(self, h, s, sd, p1=None, p2=None, subs=None, spool=None, ps=None):
-        """Eqs. 4-5 (or the general balance) over h with the rod position and velocity held (ps: the supply
-        pressure in force, if known)."""
+    def step_held(self, h, s, sd, p1=None, p2=None, subs=None, spool=None):
+        """Eqs. 4-5 (or the general balance) over h with the rod position and velocity held."""
         v = self.v
         p1 = self.p1 if p1 is None else p1
         p2 = self.p2 if p2 is None else p2
@@ -261,7 +256,7 @@ class HydraulicCylinder(Slave):
             return p[0], p[1], [sub, None], chambers.spool_at(spool, u, h, par)
         f1, f2, e, u = v["F1"], v["F2"], v["E"], v["u"]
         vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], f1, f2)
-        src1, src2 = hyd.valve_sources(u, self.supply_pressure() if ps is None else ps, v["p_tank"])
+        src1, src2 = hyd.valve_sources(u, self.supply_pressure(), v["p_tank"])
         k = v["mu"] * abs(u) * math.sqrt(2.0 / v["rho"])
         # held s, s': each chamber's eq. 4-5 solved exactly over h (no substeps, no tolerance needed)
         p1 = hyd.chamber_step_exact(p1, h, e / vol1, k, src1, -f1 * sd)

@@ -32,6 +32,35 @@ def instantiate(model_class, kwargs):
     return model_class(**kwargs)
 
 
+def _reader(kind):
+    """fmi2Get<kind>: the values of a value-reference list, their output groups brought up to date first."""
+    def get(self, vrs):
+        found = self._checked.get((kind, False, tuple(vrs))) or self._check(vrs, kind, False)
+        if found is None:
+            return [_ZERO[kind]] * len(vrs)
+        self._bring_up_to_date(found[1])
+        if kind is Real:  # every Real value is a float (declare, setters, the models' own arithmetic)
+            return list(map(self.v.__getitem__, found[0]))
+        cast, v = _CAST[kind], self.v
+        return [cast(v[name]) for name in found[0]]
+    return get
+
+
+def _writer(kind):
+    """fmi2Set<kind>: the values written; before a non-finite Real is, every output brought up to date."""
+    def set_values(self, vrs, values):
+        found = self._checked.get((kind, True, tuple(vrs))) or self._check(vrs, kind, True)
+        if found is None:
+            return
+        bad = kind is Real and not math.isfinite(sum(values))  # (a sum that overflows: the scan finds none)
+        if bad:
+            self.keep_outputs()
+        self._write(found, values)
+        if bad or self.nonfinite:
+            self.scan_inputs()
+    return set_values
+
+
 class Slave(Fmi2Slave):
     """The FMI 2.0 life of a hydrocosim model. A call out of sequence, an unknown value reference, one of
     another type, an output set or a refused step logs an fmi2Error message and returns normally; the FMU's
@@ -47,7 +76,7 @@ class Slave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._checked = {}  # (kind, setting, value references) -> their getters or setters, checked
+        self._checked = {}  # (kind, setting, value references) -> what _check found for them
         size = getattr(self, self.spec.size_attribute) if self.spec.size_attribute else None
         self.declare(self.spec.variables(size))
         self.time = 0.0
@@ -93,10 +122,7 @@ class Slave(Fmi2Slave):
             self.fail(self.time, f"inconsistent initial configuration: {cause}")
 
     def do_step(self, current_time, step_size):
-        if self.initialized and not (self.terminated or self.problems or self.nonfinite) and 0.0 < step_size < math.inf:
-            refusal = self.advance(current_time, step_size)  # (what step_refusal and nonfinite_inputs check)
-        else:
-            refusal = self.step_refusal(step_size) or self.nonfinite_inputs() or self.advance(current_time, step_size)
+        refusal = self.step_refusal(step_size) or self.nonfinite_inputs() or self.advance(current_time, step_size)
         if refusal:
             return self.fail(current_time, refusal)
         self.time = current_time + step_size
@@ -176,22 +202,15 @@ class Slave(Fmi2Slave):
         group = self.output_groups.get(name, "all")
 
         def get_value():
-            if self.dirty or group not in self.fresh:
-                self._refresh(group)
+            self._bring_up_to_date((group,))
             return self.v[name]
         return get_value
-
-    def _refresh(self, group):
-        """The outputs of the group brought up to date; with a non-finite input they keep their last values
-        (never NaN; doStep refuses)."""
-        self._bring_up_to_date((group,))
 
     def keep_outputs(self):
         """Before a non-finite input is written: every output group brought up to date at the last finite
         inputs, so that the values read while the input stays non-finite are those (never NaN)."""
         if self.initialized and not self.terminated and not self.nonfinite:
-            for group in dict.fromkeys(self.group_of.values()):
-                self._refresh(group)
+            self._bring_up_to_date(tuple(dict.fromkeys(self.group_of.values())))
 
     def vector(self, prefix, n=3):
         """(x[1], ..., x[n]) for prefix "x", or (x[k,1], ..., x[k,n]) for prefix "x[k,"."""
@@ -249,43 +268,26 @@ class Slave(Fmi2Slave):
                 return f"value reference {vr} ({var.name}) is an output and cannot be set"
         return None
 
-    def _accessors(self, vrs, kind, setting):
+    def _check(self, vrs, kind, setting):
         """(names, output groups read, whether a fixed parameter is among them, {name: True} to mark them
-        written) of a value-reference list, checked once and kept; None if refused."""
-        key = (kind, setting, tuple(vrs))
-        found = self._checked.get(key)
-        if found is None:
-            refusal = self._refusal(vrs, kind, setting)
-            if refusal:
-                self.fail(self.time, f"{refusal}; nothing set" if setting else refusal)
-                return None
-            if len(self._checked) > 256:  # a host asking for ever new lists: keep it bounded
-                self._checked.clear()
-            names = [self.vars[vr].name for vr in vrs]
-            groups = tuple(dict.fromkeys(self.group_of[n] for n in names if n in self.group_of))
-            found = self._checked[key] = (names, groups, not self.fixed.isdisjoint(names), dict.fromkeys(names, True))
+        written) of a value-reference list not seen before, kept in self._checked; None if refused."""
+        refusal = self._refusal(vrs, kind, setting)
+        if refusal:
+            self.fail(self.time, f"{refusal}; nothing set" if setting else refusal)
+            return None
+        if len(self._checked) > 256:  # a host asking for ever new lists: keep it bounded
+            self._checked.clear()
+        names = [self.vars[vr].name for vr in vrs]
+        groups = tuple(dict.fromkeys(self.group_of[n] for n in names if n in self.group_of))
+        found = (names, groups, not self.fixed.isdisjoint(names), dict.fromkeys(names, True))
+        self._checked[(kind, setting, tuple(vrs))] = found
         return found
 
-    def get_real(self, vrs):
-        """fmi2GetReal; every Real value is a float (declare, setters, the models' own arithmetic)."""
-        found = self._checked.get((Real, False, tuple(vrs))) or self._accessors(vrs, Real, False)
-        if found is None:
-            return [0.0] * len(vrs)
-        self._bring_up_to_date(found[1])
-        return list(map(self.v.__getitem__, found[0]))
-
-    def _get(self, vrs, kind):
-        found = self._accessors(vrs, kind, False)
-        if found is None:
-            return [_ZERO[kind]] * len(vrs)
-        self._bring_up_to_date(found[1])
-        cast, v = _CAST[kind], self.v
-        return [cast(v[name]) for name in found[0]]
-
     def _bring_up_to_date(self, groups):
-        """_refresh of each of the groups."""
+        """The output groups brought up to date where due; with a non-finite input the outputs keep their values
+        at the last finite inputs (never NaN; doStep refuses)."""
         if self.dirty:
-            if self.nonfinite:  # the outputs keep their values at the last finite inputs
+            if self.nonfinite:
                 return
             if not self.initialized:  # initialization mode: the state follows the parameters
                 self.initial_state()
@@ -298,23 +300,6 @@ class Slave(Fmi2Slave):
                 self.compute_group(group)
                 fresh.append(group)
 
-    def set_real(self, vrs, values):
-        """fmi2SetReal."""
-        found = self._checked.get((Real, True, tuple(vrs))) or self._accessors(vrs, Real, True)
-        if found is None:
-            return
-        total = sum(values)  # finite unless a value is inf or nan (or the sum overflows: then a scan finds none)
-        if total - total != 0.0:
-            self.keep_outputs()
-        self._write(found, values)
-        if self.nonfinite or total - total != 0.0:
-            self.scan_inputs()
-
-    def _set(self, vrs, values, kind):
-        found = self._accessors(vrs, kind, True)
-        if found is not None:
-            self._write(found, values)
-
     def _write(self, found, values):
         """The values written to the checked variables (a fixed parameter after initialization refused)."""
         names, _, fixed, written = found
@@ -326,23 +311,8 @@ class Slave(Fmi2Slave):
         self.written.update(written)
         self.dirty = True
 
-    def get_integer(self, vrs):
-        return self._get(vrs, Integer)
-
-    def get_boolean(self, vrs):
-        return self._get(vrs, Boolean)
-
-    def get_string(self, vrs):
-        return self._get(vrs, String)
-
-    def set_integer(self, vrs, values):
-        self._set(vrs, values, Integer)
-
-    def set_boolean(self, vrs, values):
-        self._set(vrs, values, Boolean)
-
-    def set_string(self, vrs, values):
-        self._set(vrs, values, String)
+    get_real, get_integer, get_boolean, get_string = (_reader(kind) for kind in (Real, Integer, Boolean, String))
+    set_real, set_integer, set_boolean, set_string = (_writer(kind) for kind in (Real, Integer, Boolean, String))
 
     # -- modelDescription.xml --------------------------------------------------------------------------
     def to_xml(self, model_options=None):

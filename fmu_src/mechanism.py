@@ -24,7 +24,6 @@ from hydrocosim_fmu_core.physics.kinematics import matrix_rpy
 MEMO_SIZE = 8  # end states whose (factor of M, h) are kept by value; 0: no reuse at all
 MAX_SUBSTEPS = 2000  # per communication step: beyond, the inputs are no state of the mechanism's (a diverging
 # coupling's iterate): refused at once instead of integrated for seconds
-GROUPS = ("state", "dynamics", "pose", "energy")
 
 
 def output_groups(n):
@@ -139,12 +138,6 @@ class Mechanism(Slave):
             v.update(zip(names["tip"], position + matrix_rpy(rotation)))
         else:
             v["E_kin"] = dyn.factored_kinetic_energy(self.state_terms(y)[0], y[self.n_links:])
-
-    def compute_outputs(self):
-        """Every output at the current state and torques."""
-        self.at, self.fresh = [list(self.y), self.torques()], list(GROUPS)
-        for group in GROUPS:
-            self.compute_group(group)
 
     def advance(self, current_time, step_size):
         n = self.n_links

@@ -154,8 +154,9 @@ def _edge_slopes(area, up, down, c, par):
     return d_up, d_area
 
 
-def edge_flow_slopes(x, p1, p2, par):
-    """(dQv1/dp1, dQv2/dp2, dQv1/dx, dQv2/dx) of edge_flows at opening x (eqs. 4, 5 regularized)."""
+def edge_slope_parts(x, p1, p2, par):
+    """((dq/d(up), dq/d(area)) of the edges P1, 1T, P2, 2T, (P->1 open, P->2 open)) at opening x: each edge's
+    regularized orifice flow (edge_flow_parts) differentiated, a supply edge closed by its check valve flat."""
     c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
     a_p1, a_1t, a_p2, a_2t = valve.edge_areas(x, par["overlap"])
     ps, pt = par["p_supply"], par["p_tank"]
@@ -163,6 +164,12 @@ def edge_flow_slopes(x, p1, p2, par):
     s_p2, s_2t = _edge_slopes(a_p2, ps, p2, c, par), _edge_slopes(a_2t, p2, pt, c, par)
     if par["check_valve"]:  # a supply edge closed by its check valve: no flow, whatever p and x
         s_p1, s_p2 = ((0.0, 0.0) if p1 > ps else s_p1), ((0.0, 0.0) if p2 > ps else s_p2)
+    return (s_p1, s_1t, s_p2, s_2t), (a_p1 > 0.0, a_p2 > 0.0)
+
+
+def edge_flow_slopes(x, p1, p2, par):
+    """(dQv1/dp1, dQv2/dp2, dQv1/dx, dQv2/dx) of edge_flows at opening x (eqs. 4, 5 regularized)."""
+    (s_p1, s_1t, s_p2, s_2t), _ = edge_slope_parts(x, p1, p2, par)
     # dq/dp of q(A; up -> down) is -dq/d(up) for p = down and dq/d(up) for p = up; dA/dx = +-1 on an open edge
     return (-s_p1[0] - s_1t[0], -s_p2[0] - s_2t[0],
             s_p1[1] + s_1t[1], -s_p2[1] - s_2t[1])
@@ -173,22 +180,17 @@ def chamber_linearization(p, s, sd, spool, u, par):
     spool's motion at held p, analytic (eqs. 4, 5 generalized)."""
     p1, p2 = p[0], p[1]
     x = spool_opening(spool, u, par)
-    f = flows(p, spool, u, par)
+    qv1, qv2, l1, l2, _, r1, r2 = _all_flows(p1, p2, x, par)
     vol1, vol2 = volumes(s, par)
     g1, g2, dx1, dx2 = edge_flow_slopes(x, p1, p2, par)
     gi = par["G_int"]
-    n1, n2 = net_valve_inflows(f["Qv1"], f["Qv2"], f["leak1"], f["leak2"], f["Q_relief1"], f["Q_relief2"])
+    n1, n2 = net_valve_inflows(qv1, qv2, l1, l2, r1, r2)
     n1, n2 = n1 - par["F1"] * sd, n2 + par["F2"] * sd
     dn11, dn22 = net_inflow_slopes(g1, g2, p1, p2, par)
     mod = (par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
     e1, e2 = fluid.effective_bulk_modulus(p1, *mod), fluid.effective_bulk_modulus(p2, *mod)
     de1, de2 = fluid.effective_bulk_modulus_slope(p1, *mod), fluid.effective_bulk_modulus_slope(p2, *mod)
-    n = spool_states(par)
-    if n:
-        xd = valve.spool_rate(spool[0], spool[1] if n == 2 else 0.0, u, n, par["tau_valve"]) * \
-            valve.saturation_slope(spool[0], par["u_sat"])
-    else:
-        xd = 0.0
+    xd = spool_rates(spool, u, par)[0] * valve.saturation_slope(spool[0], par["u_sat"]) if spool_states(par) else 0.0
     rows = [[(de1 * n1 + e1 * dn11) / vol1, e1 * gi / vol1], [e2 * gi / vol2, (de2 * n2 + e2 * dn22) / vol2]]
     dfdt = [e1 / vol1 * dx1 * xd, e2 / vol2 * dx2 * xd]
     if par["cavitation"]:  # a chamber held at the vapour pressure has dp/dt = 0 whatever p and t
@@ -217,10 +219,5 @@ def net_inflow_conductances(p, spool, u, par):
 def supply_edges(x, p1, p2, par):
     """(P->1 open, P->2 open, dq_P1/dp_supply, dq_P2/dp_supply): the supply edges at opening x and how their
     flows follow the supply pressure (eqs. 4, 5 regularized)."""
-    c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
-    a_p1, _, a_p2, _ = valve.edge_areas(x, par["overlap"])
-    ps = par["p_supply"]
-    g1, g2 = _edge_slopes(a_p1, ps, p1, c, par)[0], _edge_slopes(a_p2, ps, p2, c, par)[0]
-    if par["check_valve"]:
-        g1, g2 = (0.0 if p1 > ps else g1), (0.0 if p2 > ps else g2)
-    return a_p1 > 0.0, a_p2 > 0.0, g1, g2
+    (s_p1, _, s_p2, _), (open1, open2) = edge_slope_parts(x, p1, p2, par)
+    return open1, open2, s_p1[0], s_p2[0]

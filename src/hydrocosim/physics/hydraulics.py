@@ -24,21 +24,18 @@ def valve_sources(u, p_supply, p_tank):
 
 def valve_flows(u, p1, p2, p_supply, p_tank, mu, rho):
     """(Qin_1, Qin_2): net valve flows into the two chambers for a signed opening u (eqs. 4, 5)."""
-    src1, src2 = valve_sources(u, p_supply, p_tank)
-    area = abs(u)
-    return orifice_flow(area, src1, p1, mu, rho), orifice_flow(area, src2, p2, mu, rho)
+    return valve_interface(u, p1, p2, p_supply, p_tank, mu, rho)[:2]
 
 
 def valve_interface(u, p1, p2, p_supply, p_tank, mu, rho, dp_min=1.0):
     """(Qin_1, Qin_2, G_1, G_2): the valve flows into the two chambers (eqs. 4, 5) and each edge's orifice
     conductance |dQ/dp| (orifice_conductance), from one evaluation of the sources and pressure drops."""
-    src1, src2 = (p_supply, p_tank) if u >= 0.0 else (p_tank, p_supply)
+    src1, src2 = valve_sources(u, p_supply, p_tank)
     g = mu * abs(u)
     k = g * math.sqrt(2.0 / rho)
     d1, d2 = src1 - p1, src2 - p2
-    q1 = k * (math.sqrt(d1) if d1 >= 0.0 else -math.sqrt(-d1))
-    q2 = k * (math.sqrt(d2) if d2 >= 0.0 else -math.sqrt(-d2))
-    return q1, q2, g / math.sqrt(2.0 * rho * max(abs(d1), dp_min)), g / math.sqrt(2.0 * rho * max(abs(d2), dp_min))
+    return (k * signed_sqrt(d1), k * signed_sqrt(d2),
+            g / math.sqrt(2.0 * rho * max(abs(d1), dp_min)), g / math.sqrt(2.0 * rho * max(abs(d2), dp_min)))
 
 
 def chamber_volumes(s, v1, v2, f1, f2):

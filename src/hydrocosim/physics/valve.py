@@ -74,13 +74,6 @@ def regularized_orifice_transition_slope(coefficient, p_up, p_down, p_transition
     return -0.5 * coefficient * dp * p_transition / (r2 * math.sqrt(math.sqrt(r2)))
 
 
-def spool_rate(x, xd, u, order, tau):
-    """dx/dt of the spool opening: (u - x)/tau (first order), x' (second order), 0 (instantaneous)."""
-    if order == 1:
-        return (u - x) / tau
-    return xd if order == 2 else 0.0
-
-
 def saturation_slope(x, limit):
     """d saturate(x, limit)/dx: 1 inside the limits (or without any), 0 beyond them."""
     return 1.0 if limit <= 0.0 or -limit < x < limit else 0.0
