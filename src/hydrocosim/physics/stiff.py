@@ -5,26 +5,6 @@ _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
 
 
-def solve_dense(a, b):
-    """x with a x = b by Gaussian elimination with partial pivoting (a: list of rows, small n)."""
-    n = len(b)
-    m = [list(row) + [b[i]] for i, row in enumerate(a)]
-    for col in range(n):
-        piv = max(range(col, n), key=lambda r: abs(m[r][col]))
-        if m[piv][col] == 0.0:
-            raise ArithmeticError("singular iteration matrix")
-        m[col], m[piv] = m[piv], m[col]
-        for r in range(col + 1, n):
-            f = m[r][col] / m[col][col]
-            if f:
-                for c in range(col, n + 1):
-                    m[r][c] -= f * m[col][c]
-    x = [0.0] * n
-    for r in reversed(range(n)):
-        x[r] = (m[r][n] - sum(m[r][c] * x[c] for c in range(r + 1, n))) / m[r][r]
-    return x
-
-
 def jacobian(f, t, y, fy, scale):
     """Forward-difference Jacobian of f(t, .) at y, increments relative to `scale` per state."""
     n = len(y)
@@ -36,12 +16,6 @@ def jacobian(f, t, y, fy, scale):
         fj = f(t, yj)
         cols.append([(fj[i] - fy[i]) / dy for i in range(n)])
     return [[cols[j][i] for j in range(n)] for i in range(n)]
-
-
-def rosenbrock23_step(f, t, y, h, jac, ft):
-    """One step of the L-stable Rosenbrock W-method of Shampine and Reichelt (MATLAB's ode23s): second
-    order, with a third-order error estimate; returns (y_new, error estimate)."""
-    return rosenbrock23_fsal_step(f, t, y, h, jac, ft, f(t, y))[:2]
 
 
 def integrate_stiff(f, y, h, atol, scale, substep=None, project=None, max_steps=200000):
@@ -90,8 +64,9 @@ def lu_solve(lu, piv, b):
 
 
 def rosenbrock23_fsal_step(f, t, y, h, jac, ft, f0):
-    """rosenbrock23_step with f0 = f(t, y) given: (y_new, error estimate, f(t + h, y_new)); the last is the
-    next step's f0 (first same as last), so a step costs two evaluations of f and one factorization."""
+    """One step of the L-stable Rosenbrock W-method of Shampine and Reichelt (MATLAB's ode23s: second order,
+    a third-order error estimate) with f0 = f(t, y) given: (y_new, error estimate, f(t + h, y_new)); the last
+    is the next step's f0 (first same as last), so a step costs two evaluations of f and one factorization."""
     n, d = len(y), _D
     hd = h * d
     lu, piv = lu_factor([[(1.0 if i == j else 0.0) - hd * jac[i][j] for j in range(n)] for i in range(n)])
