@@ -183,11 +183,27 @@ class HydraulicCylinder(Slave):
             n_stop = rod.end_stop_force(s, sd, v["s_min"], v["s_max"], v["k_stop"], v["c_stop"])
             if n_stop != 0.0:
                 k, c = -v["k_stop"], -v["c_stop"]
-        args = (v["b_visc"], v["F_coulomb"], v["F_static"], v["v_stribeck"], v["v_slip"])
-        n_fric = rod.friction_force(sd, *args)
-        if v["Minv"] > 0.0 and sp != 0.0:  # a known joint inertia: no reversal within a step
-            n_fric = rod.limited_friction(n_fric, sd, 1.0 / (v["Minv"] * sp * sp), self.last_step)
-        return n_stop, n_fric, k, c - rod.friction_slope(sd, *args)
+        args = self.friction_args()
+        return n_stop, rod.friction_force(sd, *args), k, c - rod.friction_slope(sd, *args)
+
+    def friction_args(self):
+        v = self.v
+        return v["b_visc"], v["F_coulomb"], v["F_static"], v["v_stribeck"], v["v_slip"]
+
+    def joint_damping(self, s, sp):
+        """v -> (Q_v, dQ_v/dv): the rod's velocity-dependent forces (friction, the end stops' dampers) on the
+        joint at rod position s, as a function of the joint rate v."""
+        v, args = self.v, self.friction_args()
+        stops = (s, v["s_min"], v["s_max"], v["k_stop"], v["c_stop"]) if v["end_stops"] else None
+
+        def force(rate):
+            sd = sp * rate
+            n, dn = -rod.friction_force(sd, *args), -rod.friction_slope(sd, *args)
+            if stops:
+                n += rod.end_stop_damping(stops[0], sd, *stops[1:])
+                dn += rod.end_stop_damping_slope(stops[0], sd, *stops[1:])
+            return n * sp, dn * sp * sp
+        return force
 
     def advance(self, current_time, step_size):
         v = self.v
@@ -268,10 +284,25 @@ class HydraulicCylinder(Slave):
         n_stop, n_fric, _, _ = self.rod_forces(s, sd, sp)
         return kin.generalized_force(kin.rod_force(p1, p2, self.v["F1"], self.v["F2"]) + n_stop - n_fric, sp)
 
-    def step_with_joint(self, h, q, qd, sp, vol1, vol2):
-        """Eqs. 4-5 over h with the joint moving as qdd_free + Minv Q (Stormer-Verlet substeps)."""
+    def kick(self, qd, w, p1, p2, s, sp):
+        """qd after a half kick of weight w (dt/2) under qdd_free + Minv Q: the pressures' and end stops' springs
+        taken at the kick's start, the rod's friction and the end stops' dampers at its end (backward Euler: no
+        step limit however steep the friction is near rest)."""
         v = self.v
-        F1, F2, E, minv, free = v["F1"], v["F2"], v["E"], v["Minv"], v["qdd_free"]
+        free, minv = v["qdd_free"], v["Minv"]
+        if not self.rod_effects:
+            return qd + w * (free + minv * self.generalized_force(p1, p2, s, sp * qd, sp))
+        n = kin.rod_force(p1, p2, v["F1"], v["F2"])
+        if v["end_stops"]:
+            n += rod.end_stop_force(s, 0.0, v["s_min"], v["s_max"], v["k_stop"], v["c_stop"])
+        return rod.dissipative_kick(qd + w * (free + minv * kin.generalized_force(n, sp)), w * minv,
+                                    self.joint_damping(s, sp))
+
+    def step_with_joint(self, h, q, qd, sp, vol1, vol2):
+        """Eqs. 4-5 over h with the joint moving as qdd_free + Minv Q (Stormer-Verlet substeps, each half kick
+        implicit in the rod's velocity-dependent forces)."""
+        v = self.v
+        F1, F2, E, minv = v["F1"], v["F2"], v["E"], v["Minv"]
         a, L, b, d, c = self.geometry
         p1, p2, subs, spool = self.p1, self.p2, self.substeps, self.spool
         omega = math.sqrt(minv * E * (F1 * F1 / vol1 + F2 * F2 / vol2)) * abs(sp)
@@ -280,9 +311,8 @@ class HydraulicCylinder(Slave):
         n = max(1, math.ceil(omega * h / 0.05))
         dt = h / n
         s, _ = kin.cylinder_kinematics(q, a, L, b, d, c)
-        acc = free + minv * self.generalized_force(p1, p2, s, sp * qd, sp)
         for _ in range(n):
-            qd_half = qd + 0.5 * dt * acc
+            qd_half = self.kick(qd, 0.5 * dt, p1, p2, s, sp)
             q_mid = q + 0.5 * dt * qd_half
             s, sp = kin.cylinder_kinematics(q_mid, a, L, b, d, c)
             vol1, vol2 = self.volumes(s)
@@ -291,8 +321,7 @@ class HydraulicCylinder(Slave):
             p1, p2, subs, spool = self.step_held(dt, s, sp * qd_half, p1, p2, subs, spool)
             q = q + dt * qd_half
             s, sp = kin.cylinder_kinematics(q, a, L, b, d, c)
-            acc = free + minv * self.generalized_force(p1, p2, s, sp * qd_half, sp)
-            qd = qd_half + 0.5 * dt * acc
+            qd = self.kick(qd_half, 0.5 * dt, p1, p2, s, sp)
         self.predicted = list(self.volumes(s)) + [q, qd]
         return p1, p2, subs, spool
 

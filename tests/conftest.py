@@ -26,6 +26,31 @@ def seed_reference():
     return solve_reference(load_scenario(SEED), rtol=1e-9)
 
 
+@pytest.fixture(scope="session")
+def example_run(tmp_path_factory, fmu_dir):
+    """run(name) -> (scenario, results, output folder, what the CLI printed on stdout and stderr): each shipped
+    scenario run through the CLI, with its plots, once per session."""
+    import contextlib
+    import io
+
+    from hydrocosim.cli import main
+    from hydrocosim.results import read_csv
+    from hydrocosim.scenario import load_scenario
+    runs = {}
+
+    def run(name):
+        if name not in runs:
+            path = ROOT / "scenarios" / name
+            out = tmp_path_factory.mktemp(name.split(".")[0])
+            stdout, stderr = io.StringIO(), io.StringIO()
+            with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+                code = main(["run", str(path), "--out", str(out), "--no-progress", "--fmu-dir", str(fmu_dir)])
+            assert code == 0, stderr.getvalue()
+            runs[name] = load_scenario(path), read_csv(out / "results.csv"), out, stdout.getvalue(), stderr.getvalue()
+        return runs[name]
+    return run
+
+
 @pytest.fixture
 def seed_copy(tmp_path):
     """A writable copy of the seed scenario, to mutate."""

@@ -72,7 +72,7 @@ def test_the_documented_algorithm_runs_from_a_scenario_file(plugin, fmu_dir, tmp
 
 @pytest.mark.parametrize("value,says", [
     ('"relaxed_jacobi:RelaxedJacobi"', "a scenario file names no module to import"),
-    ('"no-such-algorithm"', "must be a registered algorithm (gauss-seidel, iterative, jacobi, relaxed-jacobi)"),
+    ('"no-such-algorithm"', "must be a registered algorithm (auto, gauss-seidel, iterative, jacobi, relaxed-jacobi)"),
 ])
 def test_a_scenario_names_registered_algorithms_only(plugin, fmu_dir, tmp_path, value, says):
     done = run(plugin, fmu_dir, tmp_path, scenario(tmp_path, f"algorithm = {value}\n"))

@@ -103,3 +103,41 @@ def test_paper_step_is_stable_with_strong_coupling(fmu_dir):
     print(f"iterative at 0.05 s: {err:.3g} rad of a {motion:.3g} rad motion, G1 pressures {p_err / 1e6:.3g} MPa")
     assert p_err < 0.3e6  # measured 0.16 MPa: the locked oscillations after closing are damped by the scheme
     assert err < 0.01 * motion  # measured 2.0e-3 rad of a 0.85 rad motion (0.24 %)
+
+
+def test_hold_weights_are_the_mean_of_the_interpolating_polynomial_bit_for_bit():
+    """The plain-float hold weights (a variable step meets new nodes every step) are numpy's polynomial algebra's
+    to the bit, on the fixed grid's nodes and on random ones, and reproduce polynomials up to their degree."""
+    import random
+
+    from hydrocosim.master.hold import hold_weights
+
+    def numpy_weights(nodes):
+        out = []
+        for i, xi in enumerate(nodes):
+            poly = np.poly1d([1.0])
+            for j, xj in enumerate(nodes):
+                if j != i:
+                    poly *= np.poly1d([1.0, -xj]) / (xi - xj)
+            integral = np.polyint(poly)
+            out.append(float(integral(1.0) - integral(0.0)))
+        return tuple(out)
+    rng = random.Random(7)
+    sets = [(0.0,), (1.0, 0.0), (0.0, -1.0), (0.0, -1.0, -2.0), (1.0, 0.0, -1.0)]
+    sets += [tuple(sorted((rng.uniform(-3.0, 1.0) for _ in range(k)), reverse=True)) for k in (1, 2, 3) * 300]
+    for nodes in sets:
+        assert hold_weights.__wrapped__(nodes) == numpy_weights(nodes), nodes
+        w = hold_weights.__wrapped__(nodes)
+        for degree in range(len(nodes)):  # the mean over [0, 1] of x^degree is 1 / (degree + 1)
+            assert sum(wi * x ** degree for wi, x in zip(w, nodes)) == pytest.approx(1.0 / (degree + 1), abs=1e-9)
+
+
+def test_an_adaptive_run_reports_its_step_range(tmp_path, capsys, fmu_dir):
+    from hydrocosim.cli import main
+    assert main(["run", str(SEED), "--adaptive", "--stop", "0.02", "--out", str(tmp_path), "--no-progress",
+                 "--no-plots", "--fmu-dir", str(fmu_dir)]) == 0
+    out = capsys.readouterr().out
+    import re
+    found = re.search(r"(\d+) accepted steps of ([0-9.e-]+) to ([0-9.e-]+) s, (\d+) rejected", out)
+    assert found, out
+    assert int(found.group(1)) > 20 and float(found.group(2)) < float(found.group(3)) <= 1e-3

@@ -10,9 +10,11 @@ from scipy.optimize import brentq
 from fmu_helpers import Single, one_link_arm
 from hydrocosim.build import build_fmu
 from hydrocosim.cli import main
+from hydrocosim.export import interface_connections
 from hydrocosim.master import co_simulate
 from hydrocosim.models.cylinder import variables as cylinder_variables
 from hydrocosim.physics import fluid, valve
+from hydrocosim.reference import solve_reference
 from hydrocosim.scenario import load_scenario
 
 SPEC = {v.name: v.start for v in cylinder_variables()}
@@ -281,16 +283,23 @@ def test_viscous_friction_damps_the_locked_oscillation_at_b_s_prime_squared_over
 
 
 def test_coulomb_friction_stops_the_motion_without_chattering(tmp_path, fmu_dir):
-    """Coulomb plus Stribeck friction at the 1 ms step, the joint's compliance connected: the oscillation
-    dies out, and at rest the friction force does not chatter (no sign changes of the rod velocity)."""
+    """Coulomb plus Stribeck friction at the 1 ms step (D Minv h about 60 near rest), the interface models
+    connected: the oscillation dies out as in the monolithic reference, the regularized stiction creeping at the
+    reference's rate, and the friction force does not chatter at rest (no sign changes). The joint model takes the
+    friction implicitly, so the held-input plans of the export converge too (at first order)."""
     par = "F_coulomb = 300.0\nF_static = 400.0\nv_stribeck = 0.01\nv_slip = 1e-3"
-    res = co_simulate(load_scenario(one_link(tmp_path / "dry.toml", par, qd0=0.2, stop=0.5, joint_model=True)),
-                      fmu_dir=fmu_dir)
-    tail = res.time > 0.3
-    sd = res["G1.sd"][tail]
-    assert np.max(np.abs(sd)) < 1e-4
-    assert np.count_nonzero(np.diff(np.sign(res["G1.N_fric"][tail])) != 0) <= 1
-    assert np.max(np.abs(res["G1.sd"][res.time < 0.05])) > 0.03  # it was moving
+    path = one_link(tmp_path / "dry.toml", par, qd0=0.2, stop=0.5)
+    ref = solve_reference(load_scenario(path))
+    tail = ref.time > 0.3
+    for plan, bound in ((dict(algorithm="jacobi", extrapolation=2), 1e-5), (dict(algorithm="jacobi"), 1e-4)):
+        sc = load_scenario(path, **plan)
+        sc.connections += interface_connections(sc)
+        res = co_simulate(sc, fmu_dir=fmu_dir)
+        assert np.max(np.abs(res["arm.q[1]"] - ref["arm.q[1]"])) < bound, plan
+        creep, ref_creep = np.max(np.abs(res["G1.sd"][tail])), np.max(np.abs(ref["G1.sd"][tail]))
+        assert creep == pytest.approx(ref_creep, rel=0.15), plan
+        assert np.count_nonzero(np.diff(np.sign(res["G1.N_fric"][tail])) != 0) == 0, plan
+        assert np.max(np.abs(res["G1.sd"][res.time < 0.05])) > 0.03  # it was moving
 
 
 def test_orifice_regularization_leaves_the_seed_within_its_accuracy(fmu_dir, tmp_path):

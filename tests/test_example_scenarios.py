@@ -4,11 +4,6 @@ well-tuned one does (docs/scenarios.md, "The shipped scenarios"). Each scenario 
 import numpy as np
 import pytest
 
-from conftest import ROOT
-from hydrocosim.cli import main
-from hydrocosim.results import read_csv
-from hydrocosim.scenario import load_scenario
-
 # (scenario, max |q - q_ref| per joint over the run, rad; measured 0.0074/0.016/0.032 and 0.020/0.011/0.0085)
 CASES = [("excavator_dig_cycle.toml", (0.015, 0.03, 0.06)), ("forestry_crane_lift.toml", (0.04, 0.02, 0.015))]
 IDS = [c[0].split(".")[0] for c in CASES]
@@ -31,28 +26,13 @@ SETTLED_SIGN_CHANGES = 1   # of each valve command: measured 0; a limit cycle at
 LAST = 1.0                 # s
 
 
-@pytest.fixture(scope="module")
-def example_run(tmp_path_factory, fmu_dir):
-    """run(name) -> (scenario, results, output folder): each scenario run through the CLI once per module."""
-    runs = {}
-
-    def run(name):
-        if name not in runs:
-            path = ROOT / "scenarios" / name
-            out = tmp_path_factory.mktemp(name.split(".")[0])
-            assert main(["run", str(path), "--out", str(out), "--no-progress", "--fmu-dir", str(fmu_dir)]) == 0
-            runs[name] = load_scenario(path), read_csv(out / "results.csv"), out
-        return runs[name]
-    return run
-
-
 def cylinders(sc):
     return [inst for inst in sc.instances.values() if inst.model == "HydraulicCylinder"]
 
 
 @pytest.mark.parametrize("name,bounds", CASES, ids=IDS)
 def test_example_scenario_tracks_its_targets_within_the_limits(example_run, name, bounds):
-    sc, res, out = example_run(name)
+    sc, res, out, _, _ = example_run(name)
     assert (out / "tracking.png").stat().st_size > 10000 and (out / "tool_path_arm.png").stat().st_size > 10000
     for k, bound in enumerate(bounds, start=1):
         err = np.abs(res[f"arm.q[{k}]"] - res[f"traj.q_ref[{k}]"])
@@ -78,7 +58,7 @@ def test_example_scenario_tracks_its_targets_within_the_limits(example_run, name
 def test_example_scenario_settles_after_its_last_move(example_run, name):
     """After the last move every joint rests within a few milliradians of its target, every chamber pressure
     stays put between tank and supply pressure, and no valve command oscillates: no limit cycle."""
-    sc, res, _ = example_run(name)
+    sc, res, _, _, _ = example_run(name)
     traj = sc.instances["traj"].parameter
     last_move_end = traj(f"table_t[{int(traj('table_n')) - 1}]")  # the targets hold from here on
     t = res.time

@@ -30,7 +30,15 @@ def one_message(done):
 # -- 2: a blow-up found at once ------------------------------------------------------------------------------
 
 def test_a_diverging_run_stops_within_a_few_steps_with_advice(tmp_path, fmu_dir):
+    """The stiffness check warns at the start, naming the stiffest bond and a step that would hold (the seed
+    holds at 2 ms); the divergence monitor then stops the run with one message."""
     done = cli("run", SEED, "--step", "0.02", "--out", tmp_path / "o", "--fmu-dir", fmu_dir, "--no-progress")
+    warning, *rest = [line for line in done.stderr.splitlines() if line.strip()]
+    assert re.match(r"hydrocosim: warning: stiffness: bond G3\.Q -> arm\.Q\[3\]: K Minv h\^2 = [0-9.]+ at t = 0 s",
+                    warning)
+    step = float(re.search(r"--step ([0-9.e-]+)", warning).group(1))
+    assert 1e-3 <= step <= 2.5e-3, warning  # the seed runs at 2 ms and diverges at 3 ms
+    done.stderr = "\n".join(rest)
     assert done.returncode == 1 and one_message(done), done.stderr
     found = re.search(r"the coupling diverges at t = ([0-9.]+) s: (\S+) -> (\S+) grew ([0-9.e+]+) times", done.stderr)
     assert found and float(found.group(1)) <= 0.1, done.stderr  # within 5 of its 200 steps

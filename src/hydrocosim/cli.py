@@ -47,8 +47,8 @@ def _run_parser(sub):
     run.add_argument("--out", help="output folder (default: results/<scenario name>)")
     run.add_argument("--step", type=_positive, help="communication step, s")
     run.add_argument("--stop", type=_positive, help="stop time, s")
-    run.add_argument("--algorithm", help="a registered algorithm (jacobi, gauss-seidel, iterative, or a plug-in's), "
-                                         "or module:Class for an experiment")
+    run.add_argument("--algorithm", help="a registered algorithm (jacobi, gauss-seidel, iterative, auto, or a "
+                                         "plug-in's), or module:Class for an experiment")
     run.add_argument("--algorithm-option", type=_option, action="append", default=[], metavar="KEY=VALUE",
                      help="a keyword argument of the algorithm (repeatable)")
     run.add_argument("--extrapolation", type=int, choices=[0, 1, 2], help="input extrapolation order")
@@ -162,8 +162,15 @@ def _run_scenario(args):
                          **options)
 
 
+def _steps_line(s):
+    if s.get("adaptive"):
+        return (f"{s['steps']} accepted steps of {s['step_min']:.3g} to {s['step_max']:.3g} s, {s['rejected_steps']} "
+                f"rejected")
+    return f"{s['steps']} steps of {s['step']:g} s"
+
+
 def _print_stats(s):
-    print(f"{s['steps']} steps of {s['step']:g} s ({s['algorithm']}, extrapolation {s['extrapolation']}): "
+    print(f"{_steps_line(s)} ({s['algorithm']}, extrapolation {s['extrapolation']}): "
           f"wall {s['wall_time']:.2f} s, in FMUs {s['fmu_time']:.2f} s, in the master {s['master_time']:.2f} s")
     reduced = f", {s['reduced_order_steps']} with a lower-order hold" if s.get("reduced_order_steps") else ""
     print(f"coupling iterations {s['iterations']} (unconverged steps {s['unconverged_steps']}{reduced}), rejected "
@@ -172,6 +179,26 @@ def _print_stats(s):
         carried = s["supply_energy_carried"]
         print(f"of which at the supply-consumer bonds {s['supply_energy_residual']:.3g} J, of {carried:.4g} J they "
               f"carried ({100 * s['supply_energy_residual'] / carried if carried else 0.0:.2g} %)")
+    for line in s.get("choices", []):
+        print(line)
+    _print_stiffness(s.get("stiffness"))
+
+
+def _print_stiffness(stiffness):
+    """Each bond's largest numbers, and the check's verdict where the scenario accepts it."""
+    if not stiffness or not stiffness["bonds"]:
+        return
+    parts = [f"{bond}: " + ", ".join(f"{n} {x:.2g} (t = {t:.3g} s)" for n, (x, t) in numbers.items())
+             for bond, numbers in stiffness["bonds"].items()]
+    print("stiffness at the bonds, largest: " + "; ".join(parts))
+    if stiffness["warnings"] and stiffness["accepted"]:
+        print(f"{stiffness['warnings'][0]} (accepted by the scenario: {stiffness['accepted']})")
+
+
+def _warn(message):
+    """A warning of the run on stderr, between the progress bar's updates."""
+    from tqdm import tqdm
+    tqdm.write(f"hydrocosim: warning: {message}", file=sys.stderr)
 
 
 def cmd_run(args):
@@ -191,7 +218,7 @@ def cmd_run(args):
           flush=True)
     update, close = _progress(not args.no_progress)
     try:
-        results = co_simulate(scenario, fmus, progress=update)
+        results = co_simulate(scenario, fmus, progress=update, notify=_warn)
     except SimulationError as error:
         close()
         partial = error.args[1].write_csv(out / "results.csv") if len(error.args) > 1 else None
@@ -268,9 +295,11 @@ def cmd_export(args):
                          f"{'ssp' if args.target == 'ssp' else 'fmu'})")
     else:
         writable_folder(out.parent, "--out")
-    path, note = export.export(scenario, args.target, args.out, fmu_dir=args.fmu_dir,
-                               interface_models=not args.no_interface_models)
+    path, note, warnings = export.export(scenario, args.target, args.out, fmu_dir=args.fmu_dir,
+                                         interface_models=not args.no_interface_models)
     print(note)
+    for message in warnings:
+        print(f"hydrocosim: warning: {message} (at the start; the host runs the plan)", file=sys.stderr)
     print(f"wrote {path}")
     return 0
 

@@ -120,10 +120,15 @@ def _ordered_connections(scenario):
 
 
 def export(scenario, target, out, fmu_dir=DEFAULT_FMU_DIR, interface_models=True):
-    """Export the scenario for the target's host; returns (path written, the plan's one-line note)."""
+    """Export the scenario for the target's host; returns (path written, the plan's one-line note, the stiffness
+    check's warnings for the plan at its start)."""
+    from .master.algorithms import Jacobi
+    from .master.stiffness import start_warnings
     plan = plan_export(scenario, target, interface_models)
     writer = {"osp": export_osp, "ssp": export_ssp, "container": export_container}[target]
-    return writer(plan.scenario, out, fmu_dir=fmu_dir), plan.note
+    path = writer(plan.scenario, out, fmu_dir=fmu_dir)
+    return path, plan.note, start_warnings(plan.scenario, fmu_paths(plan.scenario, fmu_dir),
+                                           Jacobi(plan.scenario.settings))
 
 
 def export_osp(scenario, out_dir, fmu_dir=DEFAULT_FMU_DIR):

@@ -13,10 +13,9 @@ time (the valve programs' and trajectories' table points) and at every switch of
 integration (located as an event of the ODE), so that no step straddles a jump of the right-hand side.
 
 What only a co-simulation has is left out: the interface-model inputs (Minv, qdd_free, K, D, dQdt, G) model
-the other side across a step, which a monolithic model does not have; the friction cap across a step
-(physics.rod.limited_friction) goes with them; and the interface outputs (the cylinders' dQ_dq, dQ_dqd, dQ_dt,
-dQs_dps, the supply's C_s and G_s) are not in its results. An external FMU file's equations are unknown to it:
-such a scenario is refused.
+the other side across a step, which a monolithic model does not have; and the interface outputs (the
+cylinders' dQ_dq, dQ_dqd, dQ_dt, dQs_dps, the supply's C_s and G_s) are not in its results. An external FMU
+file's equations are unknown to it: such a scenario is refused.
 """
 import copy
 import time
@@ -379,7 +378,7 @@ class CylinderUnit(Unit):
                 SPOOLS: [rtol * u_ref, rtol * u_ref * self.values["omega_valve"]][:self.n_spool]}
 
     def rod_forces(self, s, sd):
-        """(N_stop, N_fric) on the rod (the co-simulation's cap on the friction across a step does not apply)."""
+        """(N_stop, N_fric) on the rod."""
         v = self.values
         n_stop = rod.end_stop_force(s, sd, v["s_min"], v["s_max"], v["k_stop"], v["c_stop"]) if v["end_stops"] else 0.0
         return n_stop, rod.friction_force(sd, v["b_visc"], v["F_coulomb"], v["F_static"], v["v_stribeck"], v["v_slip"])

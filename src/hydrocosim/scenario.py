@@ -18,6 +18,8 @@ from .models import cylinder as cylinder_model
 
 COUPLINGS = ("iqn-ils", "aitken")
 PROPAGATIONS = ("feedthrough", "after-step")
+STIFFNESS_CHECKS = ("warn", "off")
+PLAN_SETTINGS = ("step", "algorithm", "extrapolation", "propagation", "adaptive")  # what stiffness_accepted is for
 INSTANCE_KEYS = {"model", "fmu", "links", "channels", "parameters", "inputs", "description"}
 TOP_KEYS = {"description", "simulation", "instances", "connections", "record", "reference", "study"}
 REFERENCE_KEYS = {"rtol", "method"}
@@ -87,6 +89,8 @@ class Settings:
     min_step: float = 1e-6
     max_step: float = 0.05
     energy_correction: bool = False    # NEPCE-style energy correction at the power bonds
+    stiffness_check: str = "warn"      # "warn": the bonds' numbers against the plan's region (master.stiffness)
+    stiffness_accepted: str = ""       # why the scenario keeps a plan the check finds too stiff (no warning then)
     algorithm_options: dict = field(default_factory=dict)  # keyword arguments of the algorithm
 
 
@@ -168,6 +172,8 @@ def _settings(chk, sim, overrides):
         elif key == "algorithm" and isinstance(value, str) and ":" in value:
             chk.fail(where, "must be the registered name of an algorithm: a scenario file names no module to import "
                             "(the command line's --algorithm takes module:Class for an experiment)")
+        elif key == "stiffness_accepted" and not (isinstance(value, str) and value.strip()):
+            chk.fail(where, f"must be a sentence saying why the plan is kept, got {value!r}")
         elif key == "algorithm_options":
             value = dict(chk.table(value, where))
         setattr(settings, key, value)
@@ -176,6 +182,8 @@ def _settings(chk, sim, overrides):
         raise TypeError(f"unknown settings {sorted(unknown)}")
     for key, value in overrides.items():
         if value is not None:
+            if key in PLAN_SETTINGS and value != getattr(settings, key):
+                settings.stiffness_accepted = ""  # the scenario accepted its own plan, not this one
             setattr(settings, key, value)
     _check_settings(chk, settings)
     return settings
@@ -193,6 +201,9 @@ def _check_settings(chk, st):
         chk.fail("simulation.coupling", f"must be one of {', '.join(COUPLINGS)}, got {st.coupling!r}")
     if st.min_step > st.max_step:
         chk.fail("simulation.min_step", f"must not exceed simulation.max_step ({st.max_step})")
+    if st.stiffness_check not in STIFFNESS_CHECKS:
+        chk.fail("simulation.stiffness_check", f"must be one of {', '.join(STIFFNESS_CHECKS)}, got "
+                                               f"{st.stiffness_check!r}")
     if st.propagation not in PROPAGATIONS:
         chk.fail("simulation.propagation", f"must be one of {', '.join(PROPAGATIONS)}, got {st.propagation!r}")
     if isinstance(st.extrapolation, bool) or st.extrapolation not in (0, 1, 2):

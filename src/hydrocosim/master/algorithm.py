@@ -18,6 +18,7 @@ class StepResult:
     iterations: int = 0     # coupling iterations (passes over the units; 0: a single explicit pass)
     converged: bool = True  # False: an iterative scheme stopped at its iteration limit
     order: int | None = None  # the hold rule's order used, where the algorithm chose one below the scenario's
+    defect: float | None = None  # the explicit pass's interface defect (relative), where the algorithm measured it
 
 
 class Algorithm:
@@ -31,6 +32,9 @@ class Algorithm:
     cannot retry it smaller, the run)."""
 
     needs_rollback = False  # True: the execution saves every FMU's state before each step
+    implicit = False  # True: solves the bonds at the interface within a step (no stiffness limit of explicit coupling)
+    sequential = False  # True: a unit sees the fresh outputs of those stepped before it (Gauss-Seidel)
+    hold_order = None  # the hold rule's order this algorithm needs (None: the scenario's extrapolation)
 
     def __init__(self, settings, **options):
         if options:
@@ -42,3 +46,11 @@ class Algorithm:
 
     def step(self, system, t: float, h: float) -> StepResult:
         raise NotImplementedError
+
+    def accepted(self, system, t: float, h: float, values, result: StepResult) -> None:
+        """After a step from t to t + h was accepted, with the connection values at t + h (not yet in the
+        history)."""
+
+    def report(self) -> list[str]:
+        """Lines for the run statistics: what the algorithm chose, where it chooses."""
+        return []

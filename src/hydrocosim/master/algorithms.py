@@ -24,6 +24,7 @@ class GaussSeidel(Algorithm):
     """The units step in the scenario's order, each holding the fresh end-of-step outputs of those stepped
     before it (with the past points, by the hold rule) and the extrapolated past of the others."""
 
+    sequential = True
     _feeds = (None, frozenset())  # (the order, the units whose outputs feed a later one in it)
 
     def step(self, system, t, h):
@@ -34,8 +35,8 @@ class GaussSeidel(Algorithm):
         fresh, stepped = {}, set()
         for name in system.order:
             for i in system.inputs_of(name):
-                held[i] = (w_fresh[0] * fresh[i] + hist.combine(w_fresh[1:], i) if system.source(i) in stepped
-                           else explicit[i])
+                held[i] = (w_fresh[0] * fresh[i] + hist.combine(w_fresh[1:], i)
+                           if system.source(i) in stepped and not system.held_at_start(i) else explicit[i])
             system.set_inputs(name, held, h)
             system.do_step(name, t, h)
             stepped.add(name)
@@ -62,6 +63,7 @@ class Iterative(Algorithm):
     is the stablest), so that a large step works as typed."""
 
     needs_rollback = True
+    implicit = True
     RESOLVED = 0.1  # a step resolves the interface if its fixed point is within this of the extrapolation
 
     def __init__(self, settings, **options):
@@ -70,7 +72,7 @@ class Iterative(Algorithm):
 
     def step(self, system, t, h):
         refused = result = None
-        for order in range(self.settings.extrapolation, -1, -1):
+        for order in range(system.history.order, -1, -1):
             if refused is not None or result is not None:
                 system.rollback()
             try:
@@ -78,27 +80,27 @@ class Iterative(Algorithm):
             except FmuError as error:
                 refused, result = error, None
                 continue
-            if result.converged and (order == 0 or self.resolved(system.history, t, h, result.held, order)):
+            if result.converged and (order == 0 or self.resolved(system, t, h, result.held, order)):
                 return result
         if result is None:
             raise refused
         return result
 
-    def resolved(self, hist, t, h, x, order):
+    def resolved(self, system, t, h, x, order):
         """Whether the hold polynomial of this order represents the interface over the step: its extrapolation
         from the past points lands within RESOLVED (relative) of the fixed point. Where it does not (a step
         long against the stiff coupling's period), a higher order amplifies rather than improves."""
-        predicted = hist.combine(hist.weights(t, h, fresh=False, order=order))
-        return bool(np.max(np.abs(x - predicted) / hist.scale(x)) <= self.RESOLVED)
+        predicted = system.extrapolated(t, h, order)
+        return bool(np.max(np.abs(x - predicted) / system.history.scale(x)) <= self.RESOLVED)
 
     def iterate(self, system, t, h, order):
         """The fixed point of one step under the hold rule of the given order."""
         st, hist = self.settings, system.history
         w_fresh = hist.weights(t, h, fresh=True, order=order)
-        x = hist.combine(hist.weights(t, h, fresh=False, order=order))
+        x = system.extrapolated(t, h, order)
         self.solver.reset()
         values = np.zeros(len(x))
-        x_ok = None  # the last iterate every FMU accepted
+        x_ok, defect = None, None  # the last iterate every FMU accepted; the first pass's defect
         for it in range(1, st.max_iterations + 1):
             if it > 1:
                 system.rollback()
@@ -109,16 +111,19 @@ class Iterative(Algorithm):
                 continue
             x_ok = x.copy()
             system.propagate(values)
-            hx = w_fresh[0] * values + hist.combine(w_fresh[1:])
-            if np.max(np.abs(hx - x) / hist.scale(hx)) <= st.coupling_tolerance:
-                return StepResult(x, it, order=order)
+            hx = system.start_held(w_fresh[0] * values + hist.combine(w_fresh[1:]))
+            change = np.abs(hx - x) / hist.scale(hx)
+            if it == 1:  # how far the explicit (Jacobi) pass is from its predictor, RMS relative
+                defect = float(np.sqrt(np.mean(change ** 2)))
+            if np.max(change) <= st.coupling_tolerance:
+                return StepResult(x, it, order=order, defect=defect)
             x = self.solver.update(x, hx)
         if x_ok is None:
             raise FmuError("every unit", "fmi2DoStep", 3, ["no iterate of the step was accepted"])
         if not np.array_equal(x, x_ok):  # end on a step the FMUs completed
             system.rollback()
             system.step_all(x_ok, t, h)
-        return StepResult(x_ok, st.max_iterations, converged=False, order=order)
+        return StepResult(x_ok, st.max_iterations, converged=False, order=order, defect=defect)
 
     @staticmethod
     def back_off(x, x_ok, latest, refused):

@@ -4,6 +4,7 @@ step, as libcosim does), the step control accepts it or repeats it from the save
 observers record what was accepted."""
 from __future__ import annotations
 
+import math
 import signal
 import threading
 import time
@@ -16,6 +17,7 @@ from ..results import Results
 from .manipulators import EnergyCorrection
 from .observers import Diverged, DivergenceMonitor, EnergyMonitor, Progress, Recorder
 from .step_control import AdaptiveStep, FixedGrid
+from .stiffness import StiffnessMonitor
 from .system import FmuError
 
 
@@ -36,12 +38,13 @@ def interrupts():
 class Execution:
     """One run of a coupled system under an algorithm, a step control and observers."""
 
-    def __init__(self, system, algorithm, progress=None):
+    def __init__(self, system, algorithm, progress=None, notify=None):
         self.system, self.algorithm = system, algorithm
         self.settings = st = system.scenario.settings
         self.recorder, self.energy = Recorder(system.scenario), EnergyMonitor(system.scenario)
         self.divergence = DivergenceMonitor(system.scenario)
-        self.observers = [self.recorder, self.energy, self.divergence]
+        self.stiffness = StiffnessMonitor(system.scenario, algorithm, notify)
+        self.observers = [self.recorder, self.energy, self.divergence, self.stiffness]
         if progress is not None:
             self.observers.append(Progress(progress, st.start_time, st.stop_time))
         self.control = AdaptiveStep(st, self.energy) if st.adaptive else FixedGrid(st)
@@ -49,6 +52,8 @@ class Execution:
         if self.correction:
             system.manipulators.append(self.correction)
         self.steps = self.iterations = self.unconverged = self.reduced = 0
+        self.step_range = [math.inf, 0.0]  # the smallest and largest accepted step
+        self.order = st.extrapolation if algorithm.hold_order is None else algorithm.hold_order
 
     def run(self) -> Results:
         """Simulate to the stop time; Results with complete=False if an FMU refused a step or Ctrl-C came."""
@@ -58,10 +63,10 @@ class Execution:
         stop = st.stop_time - 1e-12 * max(1.0, abs(st.stop_time))
         with interrupts() as interrupted:
             try:
-                system.initialize(st.start_time, st.stop_time, st.extrapolation)
+                system.initialize(st.start_time, st.stop_time, self.order)
+                self.algorithm.start(system)
                 for observer in self.observers:
                     observer.started(system, t)
-                self.algorithm.start(system)
                 phase = "step"
                 while t < stop and not interrupted:
                     t = self.advance(t)
@@ -112,12 +117,14 @@ class Execution:
         if not control.accept(system, t, h, values, result.held, residual):
             system.rollback()
             return False
+        self.step_range = [min(self.step_range[0], h), max(self.step_range[1], h)]
         self.iterations += result.iterations
         self.unconverged += not result.converged
-        self.reduced += result.order is not None and result.order < self.settings.extrapolation
+        self.reduced += result.order is not None and result.order < self.order
         if self.correction is not None:
             self.correction.observe(residual)
         self.energy.add(residual, system.history.latest, values, result.held, h)
+        self.algorithm.accepted(system, t, h, values, result)
         system.history.push(values, t + h)
         for observer in self.observers:
             observer.accepted(system, t + h)
@@ -136,23 +143,24 @@ class Execution:
     def results(self, error, interrupted, wall):
         st, rec = self.settings, self.recorder
         fmu_time = self.system.fmu_time
-        stats = {"steps": len(rec.times) - 1, "step": st.step, "algorithm": st.algorithm,
-                 "extrapolation": st.extrapolation, "propagation": st.propagation,
+        stats = {"steps": len(rec.times) - 1, "step": st.step, "algorithm": st.algorithm, "adaptive": st.adaptive,
+                 "step_min": self.step_range[0] if self.steps else st.step, "step_max": self.step_range[1],
+                 "extrapolation": self.order, "propagation": st.propagation, "choices": self.algorithm.report(),
                  "iterations": self.iterations, "unconverged_steps": self.unconverged,
                  "reduced_order_steps": self.reduced,
                  "rejected_steps": getattr(self.control, "rejected", 0), "energy_residual": self.energy.total,
-                 **self.supply_stats(),
+                 **self.supply_stats(), "stiffness": self.stiffness.summary(),
                  "wall_time": wall, "fmu_time": fmu_time, "master_time": wall - fmu_time, "error": error,
                  "interrupted": interrupted}
         return Results(np.array(rec.times), rec.names, np.array(rec.rows), stats, complete=error is None)
 
 
-def co_simulate(scenario, fmus=None, fmu_dir=None, progress=None, archives=None) -> Results:
+def co_simulate(scenario, fmus=None, fmu_dir=None, progress=None, archives=None, notify=None) -> Results:
     """Run the scenario as a co-simulation; raise SimulationError with the partial Results attached on failure.
 
     fmus: {instance: FMU file}; by default the scenario's own files and the built-in models built into
     fmu_dir (hydrocosim.build.fmu_paths). archives: {FMU file: fmi2.FmuArchive} already unpacked, reused and
-    left open."""
+    left open. notify(message): where the stiffness check's warning goes (default: warnings.warn)."""
     from .. import plugins
     from .system import CoupledSystem
     if fmus is None:
@@ -162,7 +170,7 @@ def co_simulate(scenario, fmus=None, fmu_dir=None, progress=None, archives=None)
     algorithm = plugins.algorithm_class(st.algorithm)(st, **st.algorithm_options)
     system = CoupledSystem(scenario, fmus, archives=archives)
     try:
-        results = Execution(system, algorithm, progress).run()
+        results = Execution(system, algorithm, progress, notify).run()
     finally:
         system.close()
     if not results.complete:

@@ -20,15 +20,20 @@ def point_weights(nodes, x):
 
 @lru_cache(maxsize=256)
 def hold_weights(nodes):
-    """Weights w_i so that sum w_i y(x_i) is the mean over [0, 1] of the polynomial through nodes x_i."""
+    """Weights w_i so that sum w_i y(x_i) is the mean over [0, 1] of the polynomial through nodes x_i: each Lagrange
+    basis polynomial's coefficients (highest power first), integrated term by term and summed by Horner's rule at
+    1, in plain floats (a variable step meets new nodes every step: no numpy objects to build)."""
     weights = []
     for i, xi in enumerate(nodes):
-        poly = np.poly1d([1.0])
+        poly = [1.0]
         for j, xj in enumerate(nodes):
             if j != i:
-                poly *= np.poly1d([1.0, -xj]) / (xi - xj)
-        integral = np.polyint(poly)
-        weights.append(float(integral(1.0) - integral(0.0)))
+                f0, f1 = 1.0 / (xi - xj), -xj / (xi - xj)
+                poly = [a * f0 + b * f1 for a, b in zip(poly + [0.0], [0.0] + poly)]
+        y = 0.0
+        for k, c in enumerate(poly):
+            y = y * 1.0 + c / (len(poly) - k)
+        weights.append(y * 1.0)
     return tuple(weights)
 
 

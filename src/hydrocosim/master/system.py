@@ -10,7 +10,7 @@ import numpy as np
 
 from ..fmi2 import FmuArchive, FmuCallError, FmuInstance
 from .hold import History
-from .topology import propagation_levels
+from .topology import propagation_levels, start_values
 
 FmuError = FmuCallError  # what an FMU call that is refused raises
 
@@ -29,6 +29,8 @@ class CoupledSystem:
         self.history = None  # from initialize()
         self.checkpoint = None  # FMU states saved before the current step, when the execution rolls back
         self.levels = propagation_levels(scenario)
+        self.at_start = start_values(scenario)  # connections held at their value at the step's start
+        self._at_start = frozenset(self.at_start)
         self._shared = dict(archives or {})  # unpacked by the caller, left open
         self._archives, self.instances = {}, {}
         try:
@@ -72,9 +74,20 @@ class CoupledSystem:
         """The unit connection i comes from."""
         return self.connections[i].src[0]
 
-    def extrapolated(self, t: float, h: float) -> np.ndarray:
-        """Every connection held over [t, t + h] by the hold rule on past communication points."""
-        return self.history.combine(self.history.weights(t, h, fresh=False))
+    def extrapolated(self, t: float, h: float, order: int | None = None) -> np.ndarray:
+        """Every connection held over [t, t + h] by the hold rule on past communication points (of the history's
+        order, or a lower one), those read at the step's start at their latest value."""
+        return self.start_held(self.history.combine(self.history.weights(t, h, fresh=False, order=order)))
+
+    def start_held(self, held: np.ndarray) -> np.ndarray:
+        """held with the connections read at the step's start set to their value there (in place)."""
+        if self.at_start:
+            held[self.at_start] = self.history.latest[self.at_start]
+        return held
+
+    def held_at_start(self, i: int) -> bool:
+        """Whether connection i is read at the step's start: no hold rule, no fresh value within the step."""
+        return i in self._at_start
 
     def set_inputs(self, name: str, held: np.ndarray, h: float) -> None:
         """Set unit `name`'s connected inputs from held[connection], after the manipulators adjusted held."""

@@ -32,6 +32,20 @@ def propagation_levels(scenario):
     return [levels[k] for k in sorted(levels)]
 
 
+def start_values(scenario):
+    """The connections whose input is read as its value at the step's start (an initial condition of the unit's
+    model across the step, never held by the hold rule): an input declared so where the inputs it names are
+    connected or set (models.Var.at_start_with), such as a cylinder's q and qd with its joint model's Minv."""
+    given = {c.dst for c in scenario.connections}
+    given |= {(inst.name, k) for inst in scenario.instances.values() for k, v in inst.inputs.items() if v}
+    out = []
+    for i, c in enumerate(scenario.connections):
+        spec = scenario.instances[c.dst[0]].variables[c.dst[1]].spec
+        if spec is not None and any((c.dst[0], name) in given for name in spec.at_start_with):
+            out.append(i)
+    return out
+
+
 def power_bonds(scenario):
     """(effort connection, flow connection) for each cylinder on a joint: Gk.Q -> arm.Q[j], arm.qd[j] -> Gk.qd."""
     into = {c.dst: i for i, c in enumerate(scenario.connections)}

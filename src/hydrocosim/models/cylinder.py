@@ -133,8 +133,8 @@ def _paper_variables():
 def _port_variables():
     return [
         Var("q", "input", "rad", "joint angle q_k (start: the example's q_1, where G1's default geometry holds)",
-            PAPER_Q0[0]),
-        Var("qd", "input", "rad/s", "joint rate dq_k/dt"),
+            PAPER_Q0[0], at_start_with=("Minv",)),
+        Var("qd", "input", "rad/s", "joint rate dq_k/dt", at_start_with=("Minv",)),
         Var("u", "input", "m2", "signed valve opening: > 0 supply to piston chamber, < 0 to rod chamber"),
         Var("qdd_free", "input", "rad/s2", "joint acceleration without this actuator's force, for the joint "
             "model across a step", optional=True, interface=True),

@@ -36,7 +36,8 @@ def variables(n):
     out.append(Var("m_payload", par, "kg", "payload: a point mass at the end-effector point (0: none)", 0.0,
                    check=NONNEGATIVE))
     out.append(Var("tolerance", par, "1", "relative error tolerance of the state integration", 1e-10, check=POSITIVE))
-    out += [Var(f"Q[{k}]", "input", "N.m", f"generalized force on joint {k}") for k in range(1, n + 1)]
+    out += [Var(f"Q[{k}]", "input", "N.m", f"generalized force on joint {k}",
+                at_start_with=(f"K[{k}]", f"D[{k}]", f"dQdt[{k}]")) for k in range(1, n + 1)]
     out += [Var(f"K[{k}]", "input", "N.m/rad", f"stiffness dQ/dq of the actuator on joint {k}: within a step "
                 f"Q[{k}] acts as Q + K (q - q_start) + D (qd - qd_start)", optional=True, interface=True)
             for k in range(1, n + 1)]

@@ -51,7 +51,8 @@ def _line_variables():
 
 
 def _channel_variables(n):
-    out = [Var(f"Q[{k}]", "input", "m3/s", f"supply-port flow drawn by consumer {k}") for k in range(1, n + 1)]
+    out = [Var(f"Q[{k}]", "input", "m3/s", f"supply-port flow drawn by consumer {k}", at_start_with=(f"G[{k}]",))
+           for k in range(1, n + 1)]
     out += [Var(f"G[{k}]", "input", "m3/(s.Pa)", f"dQ[{k}]/dp_s of consumer {k}: within a step its flow acts as "
                 f"Q[{k}] + G[{k}] (p_s - p_s at the step start) (0: held)", check=NONNEGATIVE, optional=True,
                 interface=True) for k in range(1, n + 1)]

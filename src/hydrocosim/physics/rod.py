@@ -30,10 +30,55 @@ def friction_slope(sd, b_visc, f_coulomb, f_static, v_stribeck, v_slip):
     return dlevel * th + level * (1.0 - th * th) / v_slip + b_visc
 
 
-def limited_friction(force, sd, mass, h):
-    """The friction force capped at what stops the rod (effective mass `mass`) within one step h, so that a
-    force held over the step does not reverse the motion it opposes; mass 0: no cap."""
-    if mass <= 0.0 or h <= 0.0:
-        return force
-    cap = mass * abs(sd) / h
-    return max(-cap, min(cap, force))
+def end_stop_damping(s, sd, s_min, s_max, k, c):
+    """The velocity-dependent share of end_stop_force, N_stop(s, sd) - N_stop(s, 0): dissipative, it never has
+    the sign of sd."""
+    return end_stop_force(s, sd, s_min, s_max, k, c) - end_stop_force(s, 0.0, s_min, s_max, k, c)
+
+
+def end_stop_damping_slope(s, sd, s_min, s_max, k, c):
+    """d(end_stop_damping)/d(sd): -c while in contact with the damper's share not cut, else 0."""
+    if s > s_max:
+        return -c if -k * (s - s_max) - c * sd < 0.0 else 0.0
+    if s < s_min:
+        return -c if k * (s_min - s) - c * sd > 0.0 else 0.0
+    return 0.0
+
+
+def dissipative_kick(v_free, weight, force):
+    """The velocity v = v_free + weight force(v) of a backward-Euler kick under a dissipative force, force(v) v <= 0
+    (friction, a damper): its root lies between 0 and v_free; Newton's method kept in that bracket, from the
+    better of v_free and the root of the force linearized at rest. force(v) -> (value, slope)."""
+    if weight == 0.0 or v_free == 0.0:
+        return v_free + weight * force(v_free)[0]
+    lo, hi = (0.0, v_free) if v_free > 0.0 else (v_free, 0.0)  # g(lo) <= 0 <= g(hi), g(v) = v - v_free - w f(v)
+    f0, df0 = force(0.0)
+    slope0 = 1.0 - weight * df0
+    v = v_free / slope0 if slope0 > 0.0 else v_free  # where a steep friction near rest (stiction) holds
+    f, df = force(v)
+    g = v - v_free - weight * f
+    f1, df1 = force(v_free)
+    g1 = -weight * f1
+    if abs(g1) < abs(g):  # sliding: the force changes little between v_free and the root
+        v, f, df, g = v_free, f1, df1, g1
+    for _ in range(100):
+        if g == 0.0:
+            return v
+        if g < 0.0:
+            lo = v
+        else:
+            hi = v
+        slope = 1.0 - weight * df
+        if slope > 0.0:
+            step = g / slope
+            if abs(step) <= 1e-15 * abs(v):
+                return v - step
+            nxt = v - step
+        if slope <= 0.0 or not lo < nxt < hi:  # Newton leaves the bracket: bisect
+            nxt = 0.5 * (lo + hi)
+            if hi - lo <= 1e-15 * max(abs(lo), abs(hi)):
+                return nxt
+        v = nxt
+        f, df = force(v)
+        g = v - v_free - weight * f
+    return v
