@@ -194,9 +194,9 @@ def _check_settings(chk, st):
         plugins.algorithm_class(st.algorithm)
     except InputError as error:
         chk.fail("simulation.algorithm", error.args[0])
-    if st.energy_correction and st.algorithm == "iterative":
-        chk.fail("simulation.energy_correction", "corrects explicit schemes (jacobi, gauss-seidel); the iterative "
-                                                 "scheme converges the bonds within each step itself")
+    if st.energy_correction and st.algorithm in ("iterative", "auto"):
+        chk.fail("simulation.energy_correction", f"corrects explicit schemes (jacobi, gauss-seidel); {st.algorithm} "
+                                                 "converges the bonds within the steps it iterates itself")
     if st.coupling not in COUPLINGS:
         chk.fail("simulation.coupling", f"must be one of {', '.join(COUPLINGS)}, got {st.coupling!r}")
     if st.min_step > st.max_step:

@@ -37,6 +37,10 @@ def fmu_bundle(scenario, fmu_dir=DEFAULT_FMU_DIR):
     return files, placement
 
 
+def _quiet(message):
+    pass
+
+
 def _archives(files):
     """The bundle's FMUs on this worker, unpacked on first use: {file name: (path, FmuArchive)}."""
     from .fmi2 import FmuArchive
@@ -63,7 +67,8 @@ def run_case(scenario, index, values, metrics, bundle):
         sc = case_scenario(scenario, values)
         loaded = _archives(files)
         fmus = {name: loaded[placement[name]][0] for name in sc.instances}
-        results = co_simulate(sc, fmus, archives={path: archive for path, archive in loaded.values()})
+        results = co_simulate(sc, fmus, archives={path: archive for path, archive in loaded.values()},
+                              notify=_quiet)  # a case's stiffness warning stays in its stats, not a worker's log
         for name, spec in metrics.items():
             row[name] = metric(results, spec)
     except InputError as error:

@@ -172,7 +172,7 @@ class StiffnessMonitor(Observer):
     """Reads each bond's numbers at the start and every EVERY accepted steps; reports a bond's numbers at the start
     and where they change by more than CHANGE times, and warns once, for the first bond outside the plan's region."""
 
-    EVERY, CHANGE = 10, 2.0
+    EVERY, CHANGE = 20, 2.0
 
     def __init__(self, scenario, algorithm, notify=None):
         st = scenario.settings
