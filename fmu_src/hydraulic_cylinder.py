@@ -10,7 +10,7 @@ models its actuators across a step (inputs K, D, dQdt).
 import math
 
 from hydrocosim_fmu_common import Slave
-from hydrocosim_fmu_core.models import MODELS, cylinder
+from hydrocosim_fmu_core.models import MODELS, hydraulic_cylinder
 from hydrocosim_fmu_core.physics import chambers, fluid, rod, stiff
 from hydrocosim_fmu_core.physics import hydraulics as hyd
 from hydrocosim_fmu_core.physics import kinematics as kin
@@ -19,7 +19,7 @@ from hydrocosim_fmu_core.physics import supply as sup
 # the valve's flows and the interface Jacobian ("flow"); the supply and tank ports, read only where a supply is
 # connected ("port"); the rest, what a joint needs of its cylinder, is "force"
 FLOW = ("Q_leak", "Q_relief1", "Q_relief2", "Qv1", "Qv2", "u_spool", "dQ_dq", "dQ_dqd", "dQ_dt")
-PORT = tuple(var.name for var in cylinder.supply_port_variables() if var.causality == "output")
+PORT = tuple(var.name for var in hydraulic_cylinder.supply_port_variables() if var.causality == "output")
 PREREQUISITES = {"force": (), "flow": ("force",), "port": ("force", "flow")}  # what each group is computed from
 OUTPUT_GROUPS = {var.name: "flow" if var.name in FLOW else "port" if var.name in PORT else "force"
                  for var in MODELS["HydraulicCylinder"].declare() if var.causality == "output"}
@@ -38,8 +38,9 @@ class HydraulicCylinder(Slave):
 
     def derive(self):
         """What follows from the parameters: the geometry and which effects beyond the paper are on."""
-        self.geometry = cylinder.geometry(self.v)
-        self.rod_effects, self.general = cylinder.effects(self.v)  # general: the chambers need the general balance
+        self.geometry = hydraulic_cylinder.geometry(self.v)
+        # general: the chambers need the general balance
+        self.rod_effects, self.general = hydraulic_cylinder.effects(self.v)
         self.par = dict(self.v)
         self.kin_memo = None
         a, L, b, d, c = self.geometry
@@ -58,7 +59,7 @@ class HydraulicCylinder(Slave):
     def configuration_problem(self):
         """Why the cylinder has no valid configuration at its joint angle (hinges, chamber volumes; at the start
         also the stroke), or None."""
-        problem = cylinder.configuration_problem(self.v, self.joint()[0], initial=not self.initialized)
+        problem = hydraulic_cylinder.configuration_problem(self.v, self.joint()[0], initial=not self.initialized)
         return problem[1] if problem else None
 
     def joint(self):
@@ -216,7 +217,7 @@ class HydraulicCylinder(Slave):
         except ValueError as error:
             return f"{error} at q = {q:.6g} rad"
         vol1, vol2 = self.volumes(s)
-        cause = cylinder.volume_problem(vol1, vol2, s, q)
+        cause = hydraulic_cylinder.volume_problem(vol1, vol2, s, q)
         if cause:
             return cause
         self.p1, self.p2 = self.pressures(s)
@@ -237,7 +238,7 @@ class HydraulicCylinder(Slave):
 
     def volumes(self, s):
         """(vol1, vol2) at rod displacement s."""
-        return cylinder.volumes(self.v, s, self.general)
+        return hydraulic_cylinder.volumes(self.v, s, self.general)
 
     def pressures(self, s):
         """(p1, p2) at rod displacement s: after a joint-model step, the fluid the model left in each

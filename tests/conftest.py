@@ -51,6 +51,32 @@ def example_run(tmp_path_factory, fmu_dir):
     return run
 
 
+def variable_lines(path):
+    """The scenario file's text with every port line written out as the variable connections it stands for
+    (what a hand-written scenario of variable connections looks like)."""
+    import json
+    import re
+    import tomllib
+
+    from hydrocosim.scenario import is_port_line, load_scenario, port_line_pairs
+    text = Path(path).read_text()
+    instances = load_scenario(path).instances
+    for line in tomllib.loads(text).get("connections", []):
+        if is_port_line(instances, line):
+            pattern = r"\[\s*" + r",\s*".join(re.escape(json.dumps(x)) for x in line) + r"\s*\]"
+            pairs = ", ".join(json.dumps(p) for p in port_line_pairs(instances, line))
+            text = re.sub(pattern, lambda m, pairs=pairs: pairs, text, count=1)
+    return text
+
+
+@pytest.fixture
+def seed_variables(tmp_path):
+    """A writable copy of the seed scenario with its connections written variable by variable, to mutate."""
+    path = tmp_path / "seed.toml"
+    path.write_text(variable_lines(SEED))
+    return path
+
+
 @pytest.fixture
 def seed_copy(tmp_path):
     """A writable copy of the seed scenario, to mutate."""

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from hydrocosim.models.cylinder import variables as cylinder_variables
+from hydrocosim.models.hydraulic_cylinder import variables as cylinder_variables
 from hydrocosim.physics import chambers, stiff
 from hydrocosim.physics import hydraulics as hy
 from hydrocosim.physics import kinematics as kin

@@ -12,7 +12,7 @@ from hydrocosim.build import build_fmu
 from hydrocosim.cli import main
 from hydrocosim.export import interface_connections
 from hydrocosim.master import co_simulate
-from hydrocosim.models.cylinder import variables as cylinder_variables
+from hydrocosim.models.hydraulic_cylinder import variables as cylinder_variables
 from hydrocosim.physics import fluid, valve
 from hydrocosim.reference import solve_reference
 from hydrocosim.scenario import load_scenario

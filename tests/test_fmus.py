@@ -227,5 +227,5 @@ def test_fmu_reference_tables_are_the_declared_interfaces():
     from hydrocosim.fmu_reference import tables
     page = (ROOT / "docs" / "fmus.md").read_text()
     assert len(tables()) == 6
-    for head, table in tables().items():
-        assert head in page and table in page, head
+    for head, (ports, variables) in tables().items():
+        assert head in page and ports in page and variables in page, head

@@ -11,7 +11,7 @@ from fmu_helpers import Single
 from hydrocosim.build import build_fmu
 from hydrocosim.errors import SimulationError
 from hydrocosim.master import co_simulate
-from hydrocosim.models.cylinder import variables as cylinder_variables
+from hydrocosim.models.hydraulic_cylinder import variables as cylinder_variables
 from hydrocosim.physics import dynamics as dyn
 from hydrocosim.physics import hydraulics as hyd
 from hydrocosim.physics import kinematics as kin

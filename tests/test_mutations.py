@@ -5,7 +5,7 @@ import re
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, variable_lines
 from hydrocosim.cli import main
 from hydrocosim.scenario import load_scenario
 
@@ -65,7 +65,7 @@ KINDS = ["misspelt top key", "misspelt parameter", "wrong type", "out of range",
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_mutated_scenario_is_refused(tmp_path, capsys, scenario, kind):
-    text = scenario.read_text()
+    text = variable_lines(scenario)  # a hand-edited file's connections are variable by variable
     mutated, needle = mutate(kind, text, scenario)
     assert mutated != text
     path = tmp_path / scenario.name

@@ -8,7 +8,7 @@ import zipfile
 
 import pytest
 
-from conftest import ROOT, SEED
+from conftest import ROOT, SEED, variable_lines
 from hydrocosim.cli import main
 from hydrocosim.models import MODELS
 from hydrocosim.results import read_csv
@@ -126,7 +126,7 @@ def test_a_bug_of_the_master_is_not_reported_as_an_fmu_failure(tmp_path, fmu_dir
 # -- 6, 7: scenario gaps --------------------------------------------------------------------------------------
 
 def seed_with(tmp_path, old, new):
-    text = SEED.read_text()
+    text = variable_lines(SEED)
     assert old in text
     path = tmp_path / "seed.toml"
     path.write_text(text.replace(old, new, 1))

@@ -56,15 +56,15 @@ def mutate(path, old, new):
 
 
 @pytest.mark.parametrize("case", MUTATIONS, ids=[m[0] for m in MUTATIONS])
-def test_bad_scenario_is_refused_before_simulating(seed_copy, tmp_path, capsys, case):
+def test_bad_scenario_is_refused_before_simulating(seed_variables, tmp_path, capsys, case):
     _, old, new, fragment = case
-    mutate(seed_copy, old, new)
+    mutate(seed_variables, old, new)
     out = tmp_path / "out"
-    code = main(["run", str(seed_copy), "--out", str(out), "--no-progress", "--fmu-dir", str(tmp_path / "fmus")])
+    code = main(["run", str(seed_variables), "--out", str(out), "--no-progress", "--fmu-dir", str(tmp_path / "fmus")])
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and "Traceback" not in err
-    assert str(seed_copy) in err and fragment in err, err
+    assert str(seed_variables) in err and fragment in err, err
     assert not out.exists() or not any(out.iterdir())
 
 

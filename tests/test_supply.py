@@ -215,10 +215,10 @@ def test_an_export_connects_the_consumers_conductances_to_the_supply(tmp_path):
     coupling that keeps libcosim stable at 2 ms (docs/supply.md: without them it fails at t = 1.834 s)."""
     from hydrocosim.export import plan_export
     text = FIXED.read_text()
-    line = '    ["boom.dQs_dps", "supply.G[1]"], ["stick.dQs_dps", "supply.G[2]"], ["bucket.dQs_dps", "supply.G[3]"],\n'
-    assert line in text
+    line = ', "interface models"]'
+    assert text.count(line) == 3
     path = tmp_path / "no_g.toml"
-    path.write_text(text.replace(line, ""))
+    path.write_text(text.replace(line, "]"))
     plan = plan_export(load_scenario(path), "osp")
     pairs = {(c.src, c.dst) for c in plan.scenario.connections}
     for k, name in enumerate(("boom", "stick", "bucket"), start=1):

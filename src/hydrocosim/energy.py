@@ -1,37 +1,49 @@
-"""Energy balances of a run: after the valves close, kinetic + gravity + locked-fluid energy; on a supply, what
-the pump delivered against where it went."""
+"""Energy balances of a run, from the terms each model declares (models.Energy): after the valves close, the
+change of what the instances store (kinetic, gravity and locked-fluid energy); on a supply, what its sources
+delivered against where it went. Which instances a supply's balance covers follows from the bonds
+(master.topology): the supplies, their consumers, and the instances that store energy without a hydraulic port
+(the mechanisms the consumers drive)."""
 import numpy as np
 
-from .models.mechanism import chain
-from .physics import dynamics as dyn
-from .physics import fluid
+from .master.topology import bonds
+from .models import MODELS
+from .models.ports import HYDRAULIC
+
+
+class RunView:
+    """One instance's recorded columns of a run (from the sample `start` on), for the terms its model declares."""
+
+    def __init__(self, results, inst, start=0):
+        self.results, self.name, self.size, self.start = results, inst.name, inst.size, start
+        self.time, self.np = np.asarray(results.time)[start:], np
+
+    def __call__(self, var):
+        return np.asarray(self.results[f"{self.name}.{var}"])[self.start:]
+
+    def integral(self, y):
+        """The trapezoidal integral over the run of a sampled power."""
+        y = np.asarray(y, dtype=float)
+        return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(self.time)))
+
+
+def declared(inst):
+    """The instance's models.Energy, or None (an FMU file, a model that holds no energy)."""
+    return MODELS[inst.model].energy if inst.model else None
 
 
 def energy_change(results, scenario, after):
-    """(kinetic energy, change of the total energy since `after`) for the samples from `after` on.
-
-    The locked-fluid energy of a chamber is -(p + E) V (physics.hydraulics.locked_chamber_energy), with a
-    constant part E V of about 1e5 J: its change is taken as (p - p_a) V + (p_a + E)(V - V_a), which
-    keeps the round-off far below the kinetic energy. Needs each Mechanism's E_kin and q[k] and each
-    cylinder's p1, p2, vol1, vol2 recorded.
-    """
-    late = results.time >= after
-    kinetic = np.zeros(int(late.sum()))
-    change = np.zeros(int(late.sum()))
+    """(kinetic energy, change of the total stored energy since `after`) for the samples from `after` on: each
+    instance's stored_change (the mechanisms' kinetic and potential energy, the cylinders' locked fluid)."""
+    start = int(np.argmax(np.asarray(results.time) >= after))
+    kinetic = change = 0.0
     for inst in scenario.instances.values():
-        if inst.model == "Mechanism":
-            links, gravity = chain(inst.values(), inst.size)
-            e_kin = results[f"{inst.name}.E_kin"][late]
-            qs = np.column_stack([results[f"{inst.name}.q[{k}]"][late] for k in range(1, inst.size + 1)])
-            potential = np.array([dyn.potential_energy(links, list(q), gravity) for q in qs])
-            kinetic += e_kin
-            change += (e_kin - e_kin[0]) + (potential - potential[0])
-        elif inst.model == "HydraulicCylinder":
-            e = inst.parameter("E")
-            for i in (1, 2):
-                p, vol = results[f"{inst.name}.p{i}"][late], results[f"{inst.name}.vol{i}"][late]
-                change -= (p - p[0]) * vol + (p[0] + e) * (vol - vol[0])
-    return kinetic, change
+        energy = declared(inst)
+        if energy is not None and energy.stored_change is not None:
+            k, c = energy.stored_change(inst.values(), RunView(results, inst, start))
+            change = change + c
+            if k is not None:
+                kinetic = kinetic + k
+    return np.asarray(kinetic), np.asarray(change)
 
 
 def energy_drift(results, scenario, after):
@@ -43,98 +55,69 @@ def energy_drift(results, scenario, after):
     return float((change.max() - change.min()) / kinetic.max())
 
 
-def integral(results, expression):
-    """The trapezoidal integral over the run of a sampled power (an array over results.time)."""
-    y = np.asarray(expression, dtype=float)
-    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(results.time)))
-
-
-def _consumer_terms(results, inst):
-    """Where the energy a cylinder drew at its supply port went (gauge, relative to its tank pressure), in J:
-    its valve's throttling, leakage and port reliefs, friction and end stops, the compression of its chambers and
-    the tank pressure on the rod's area. The rest is the work on the mechanism (docs/scenarios.md)."""
-    p, r = inst.parameter, (lambda var: np.asarray(results[f"{inst.name}.{var}"]))  # noqa: E731
-    pt, sd = p("p_tank"), r("sd")
-    valve = integral(results, sum(r(f"P_loss_{e}") for e in ("P1", "1T", "P2", "2T")))
-    p1, p2 = r("p1"), r("p2")
-    leak = integral(results, r("Q_leak") * (p1 - p2) + p("G_ext1") * (p1 - pt) ** 2 + p("G_ext2") * (p2 - pt) ** 2)
-    relief = integral(results, (p1 - pt) * r("Q_relief1") + (p2 - pt) * r("Q_relief2"))
-    friction = integral(results, r("N_fric") * sd)
-    stops = -integral(results, r("N_stop") * sd)
-    mod = (p("E"), p("air_fraction"), p("p_atm"), p("kappa"), p("E_line"))
-    stored = 0.0
-    for i in (1, 2):
-        pc, vol = r(f"p{i}"), r(f"vol{i}")
-        mid, vmid = 0.5 * (pc[1:] + pc[:-1]), 0.5 * (vol[1:] + vol[:-1])
-        modulus = np.array([fluid.effective_bulk_modulus(x, *mod) for x in mid])
-        stored += float(np.sum((mid - pt) * vmid / modulus * np.diff(pc)))
-    s = r("s")
-    stored -= pt * (p("F1") - p("F2")) * (s[-1] - s[0])
-    return {"valve": valve, "leakage and port reliefs": leak + relief, "friction": friction, "end stops": stops,
-            "stored in the chambers": stored}
+def supply_members(scenario):
+    """(the supplies, their consumers, the other instances whose energy the balance holds), by name: the effort
+    and flow sides of the hydraulic bonds, and the instances that declare energy but have no hydraulic port."""
+    hydraulic = [b for b in bonds(scenario) if b.kind == HYDRAULIC]
+    supplies = list(dict.fromkeys(b.effort_side[0] for b in hydraulic))
+    consumers = sorted({b.flow_side[0] for b in hydraulic})
+    others = [inst.name for inst in scenario.instances.values() if declared(inst) is not None
+              and not any(p.kind == HYDRAULIC for p in inst.ports)]
+    return supplies, consumers, others
 
 
 def supply_balance(results, scenario):
-    """The energy balance of a run on HydraulicSupply units, in J: what the pumps delivered and where it went
-    (relief valves, the supply lines' stored energy, each consumer's terms, the work on the mechanisms as the
-    change of their kinetic and potential energy) and the residual. Needs the outputs of docs/scenarios.md's
-    energy table recorded (the supplies' E_*, the cylinders' ports, pressures, volumes and rod forces, E_kin, q)."""
-    first_last = lambda name: float(results[name][-1] - results[name][0])  # noqa: E731
-    terms, fed = {"pump": 0.0, "relief valve": 0.0, "stored in the supply line": 0.0}, set()
-    for inst in scenario.instances.values():
-        if inst.model == "HydraulicSupply":
-            terms["pump"] += first_last(f"{inst.name}.E_pump")
-            terms["relief valve"] += first_last(f"{inst.name}.E_relief")
-            terms["stored in the supply line"] += first_last(f"{inst.name}.E_stored")
-            fed |= {c.dst[0] for c in scenario.connections if c.src == (inst.name, "p_s")}
-    consumers = {}
-    for name in sorted(fed):
-        consumers[name] = _consumer_terms(results, scenario.instances[name])
-    work = 0.0
-    for inst in scenario.instances.values():
-        if inst.model == "Mechanism":
-            links, gravity = chain(inst.values(), inst.size)
-            qs = [np.asarray(results[f"{inst.name}.q[{k}]"]) for k in range(1, inst.size + 1)]
-            ends = [dyn.potential_energy(links, [q[j] for q in qs], gravity) for j in (0, -1)]
-            work += first_last(f"{inst.name}.E_kin") + ends[1] - ends[0]
-    spent = terms["relief valve"] + terms["stored in the supply line"] + work + \
-        sum(sum(c.values()) for c in consumers.values())
-    return {**terms, "consumers": consumers, "work on the mechanism": work, "residual": terms["pump"] - spent}
-
-
-SUPPLY_COLUMNS = ("E_pump", "E_relief", "E_stored")
-CONSUMER_COLUMNS = ("p1", "p2", "vol1", "vol2", "s", "sd", "N_fric", "N_stop", "Q_leak", "Q_relief1", "Q_relief2",
-                    "P_loss_P1", "P_loss_1T", "P_loss_P2", "P_loss_2T")
+    """The energy balance of a run on supplies, in J: every term the supplies and the other members declare (the
+    pump's, the relief valve's, the work on the mechanisms, ...), each consumer's terms apart ("consumers"), the
+    sources' total ("sources") and the residual, the sources less everything else. Needs the columns each term
+    declares recorded (supply_missing)."""
+    supplies, consumers, others = supply_members(scenario)
+    out, per_consumer, source, spent, named = {}, {}, 0.0, 0.0, []
+    for name in supplies + consumers + others:
+        inst = scenario.instances[name]
+        terms = declared(inst).terms(inst.values(), RunView(results, inst))
+        mine = per_consumer.setdefault(name, {}) if name in consumers else out
+        for kind, values in terms.items():
+            for term, joules in values.items():
+                mine[term] = mine.get(term, 0.0) + joules
+                if kind == "source":
+                    source += joules
+                    named += [term] if term not in named else []
+                else:
+                    spent += joules
+    return {**out, "consumers": per_consumer, "sources": source, "source terms": named, "residual": source - spent}
 
 
 def supply_missing(results, scenario):
     """The recorded columns supply_balance needs and the results lack (none: it can be computed)."""
     need = []
-    for inst in scenario.instances.values():
-        if inst.model == "HydraulicSupply":
-            need += [f"{inst.name}.{v}" for v in SUPPLY_COLUMNS]
-            fed = {c.dst[0] for c in scenario.connections if c.src == (inst.name, "p_s")}
-            need += [f"{name}.{v}" for name in sorted(fed) for v in CONSUMER_COLUMNS]
-        elif inst.model == "Mechanism":
-            need += [f"{inst.name}.E_kin"] + [f"{inst.name}.q[{k}]" for k in range(1, inst.size + 1)]
+    supplies, consumers, others = supply_members(scenario)
+    for name in supplies + consumers + others:
+        inst = scenario.instances[name]
+        energy = declared(inst)
+        if energy is None:
+            return [f"{name} (an FMU file with no declared energy terms)"]
+        need += [f"{name}.{v}" for v in energy.columns(inst.size)]
     return [name for name in need if name not in results.names]
 
 
 def supply_report(results, scenario):
-    """The lines `hydrocosim run` prints for a run on HydraulicSupply units: the pump's energy and where it went,
-    each term in J and in % of the pump's, and the residual; [] without a supply."""
-    if not any(inst.model == "HydraulicSupply" for inst in scenario.instances.values()):
+    """The lines `hydrocosim run` prints for a run on supplies: the sources' energy and where it went, each term in
+    J and in % of the sources', and the residual; [] without a hydraulic bond."""
+    supplies, consumers, _ = supply_members(scenario)
+    if not supplies:
         return []
     missing = supply_missing(results, scenario)
     if missing:
         return [f"energy balance of the supply: not computed, not recorded: {', '.join(missing[:4])}"
                 + (f" and {len(missing) - 4} more" if len(missing) > 4 else "")]
     b = supply_balance(results, scenario)
-    pump = b["pump"]
+    pump = b["sources"]
     pct = lambda x: f"{x + 0.0:.4g} J ({100 * x / pump + 0.0:.3g} %)" if pump else f"{x + 0.0:.4g} J"  # noqa: E731
-    lines = [f"energy balance of the supply: pump {pump:.4g} J = relief valve {pct(b['relief valve'])} + stored "
-             f"in the line {pct(b['stored in the supply line'])} + work on the mechanism "
-             f"{pct(b['work on the mechanism'])} + the consumers':"]
+    sources = b["source terms"]
+    rest = [k for k in b if k not in sources and k not in ("consumers", "sources", "source terms", "residual")]
+    lines = [f"energy balance of the supply: {' + '.join(sources)} {pump:.4g} J = "
+             + " + ".join(f"{k} {pct(b[k])}" for k in rest) + " + the consumers':"]
     for name, terms in b["consumers"].items():
         lines.append(f"  {name}: " + ", ".join(f"{k} {pct(v)}" for k, v in terms.items()))
     lines.append(f"  residual {pct(b['residual'])}")

@@ -23,34 +23,18 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from .build import DEFAULT_FMU_DIR, fmu_paths
 from .errors import InputError
-from .master.topology import power_bonds, propagation_levels, supply_bonds
+from .master.topology import bonds, power_bonds, propagation_levels, supply_bonds
 from .scenario import Connection
 
 # the host of each target and what its master does at a communication point
 TARGETS = {"osp": ("libcosim", "after-step"), "ssp": ("SSP runners (libcosim)", "after-step"),
            "container": ("fmpy's container FMU", "feedthrough")}
-# across a cylinder-joint bond: (cylinder output, arm input) and (arm output, cylinder input), j the joint
-INTERFACE_MODELS = ((("dQ_dq", "K[{j}]"), ("dQ_dqd", "D[{j}]"), ("dQ_dt", "dQdt[{j}]")),
-                    (("Minv[{j}]", "Minv"), ("qdd_free[{j}]", "qdd_free")))
-
-
 def interface_connections(scenario):
-    """The connections that add the interface models across every cylinder-joint power bond and every
-    supply-consumer bond (the consumer's conductance dQs_dps to the supply's G[j]), where the input they feed
-    is neither connected nor set."""
+    """The connections that add the interface models across every bond (master.topology.bonds: an actuator's rod on
+    a joint, a consumer on a supply): each interface role both ports declare, from the side that gives it to the
+    side that takes it, where that input is neither connected nor set."""
     taken = {c.dst for c in scenario.connections} | {(i.name, k) for i in scenario.instances.values() for k in i.inputs}
-    out = []
-    for effort, _ in power_bonds(scenario):
-        cyl, arm = scenario.connections[effort].src[0], scenario.connections[effort].dst[0]
-        j = scenario.connections[effort].dst[1][len("Q["):-1]
-        to_arm, to_cyl = INTERFACE_MODELS
-        pairs = [((cyl, o), (arm, i.format(j=j))) for o, i in to_arm] + \
-                [((arm, o.format(j=j)), (cyl, i)) for o, i in to_cyl]
-        out += _untaken(scenario, pairs, taken)
-    for effort, flow in supply_bonds(scenario):  # a consumer's dQ_supply/dp_s to the supply's conductance input
-        cyl, port = scenario.connections[effort].dst[0], scenario.connections[flow].dst
-        out += _untaken(scenario, [((cyl, "dQs_dps"), (port[0], "G" + port[1][len("Q"):]))], taken)
-    return out
+    return [c for bond in bonds(scenario) for c in _untaken(scenario, bond.interface_pairs(), taken)]
 
 
 def _untaken(scenario, pairs, taken):

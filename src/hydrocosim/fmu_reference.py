@@ -43,6 +43,25 @@ def markdown_table(variables):
     return "\n".join(rows)
 
 
+def ports_table(ports):
+    """The ports as a Markdown table (the first of a numbered family stands for all: joint[1..3])."""
+    rows = ["| port | kind | side | roles: variable (interface models across a step in italics) |", "|---|---|---|---|"]
+    seen = set()
+    for port in ports:
+        base = port.name.split("[")[0]
+        family = [p for p in ports if p.name.split("[")[0] == base]
+        if base in seen:
+            continue
+        seen.add(base)
+        name = f"{base}[1..{len(family)}]" if len(family) > 1 else port.name
+        roles = []
+        for role, var in port.roles:
+            text = ", ".join(var) if isinstance(var, tuple) else var
+            roles.append(f"*{role}* `{text}`" if role in port.interface_roles() else f"{role} `{text}`")
+        rows.append(f"| `{name}` | {port.kind} | {port.side or ''} | {'; '.join(roles)} |")
+    return "\n".join(rows)
+
+
 def heading(spec):
     """The docs heading of a model's table."""
     if spec.size_key is None:
@@ -51,21 +70,35 @@ def heading(spec):
 
 
 def tables():
-    """{heading: table} of every registered model."""
-    return {heading(spec): markdown_table(spec.declare(EXAMPLE_SIZE if spec.size_key else None))
-            for spec in MODELS.values()}
+    """{heading: (ports table, variables table)} of every registered model."""
+    out = {}
+    for spec in MODELS.values():
+        size = EXAMPLE_SIZE if spec.size_key else None
+        out[heading(spec)] = (ports_table(spec.ports(size)), markdown_table(spec.declare(size)))
+    return out
+
+
+def _replace(text, at, header, table):
+    """text with the table that starts with header after position at replaced (or, if there is none before the
+    next heading, inserted before the variables' table)."""
+    nxt = text.find("\n#", at + 1)
+    start = text.find(header, at, nxt if nxt >= 0 else len(text))
+    if start < 0:
+        start = end = text.index("| variable |", at)
+        return text[:start] + table + "\n\n" + text[end:]
+    end = start
+    while end < len(text) and text[end] == "|":
+        end = text.index("\n", end) + 1
+    return text[:start] + table + "\n" + text[end:]
 
 
 def update(path):
-    """Rewrite the table under each model's heading in the Markdown file at path."""
+    """Rewrite the tables under each model's heading in the Markdown file at path."""
     with open(path, encoding="utf-8") as f:
         text = f.read()
-    for head, table in tables().items():
-        start = text.index("| variable |", text.index(head))
-        end = start
-        while end < len(text) and text[end] == "|":
-            end = text.index("\n", end) + 1
-        text = text[:start] + table + "\n" + text[end:]
+    for head, (ports, variables) in tables().items():
+        text = _replace(text, text.index(head), "| port |", ports)
+        text = _replace(text, text.index(head), "| variable |", variables)
     with open(path, "w", encoding="utf-8") as f:
         f.write(text)
 

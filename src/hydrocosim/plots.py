@@ -8,22 +8,26 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .master.topology import bonds  # noqa: E402
+from .models import MODELS  # noqa: E402
+from .models.ports import FLOW_SIDE, HYDRAULIC, ROTATIONAL, SIGNAL  # noqa: E402
+
 # what a run writes
 FIGURES = ("fig3_joint_angles_*.png", "fig4_pressures_*.png", "tracking.png", "tool_path_*.png", "supply*.png")
 
 
-def joint_angles_figure(results, mechanism, path, reference=None, paper=True):
-    """dq_k(t) for every joint of the mechanism instance (paper Fig. 3)."""
+def joint_angles_figure(results, mechanism, angles, path, reference=None, paper=True):
+    """dq_k(t) for every joint of the mechanism instance, its angle variables given (paper Fig. 3)."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    k = 1
-    while f"{mechanism}.q[{k}]" in results.names:
-        q = results[f"{mechanism}.q[{k}]"]
+    for k, name in enumerate(angles, start=1):
+        if f"{mechanism}.{name}" not in results.names:
+            break
+        q = results[f"{mechanism}.{name}"]
         line, = ax.plot(results.time, q - q[0], label=f"$\\Delta q_{k}$")
         if reference is not None:
-            qr = reference[f"{mechanism}.q[{k}]"]
+            qr = reference[f"{mechanism}.{name}"]
             ax.plot(reference.time, qr - qr[0], ":", color="k", lw=1.0,
                     label="monolithic reference" if k == 1 else None)
-        k += 1
     ax.set_xlabel("t, s")
     ax.set_ylabel("$\\Delta q_k = q_k(t) - q_k(0)$, rad")
     ax.set_title(f"Joint angles of {mechanism}" + (" (cf. paper Fig. 3)" if paper else ""))
@@ -95,34 +99,44 @@ def tip_path_figure(results, mechanism, path):
     return Path(path)
 
 
-def motion_demand(results, scenario, consumers):
-    """The flow the commanded motion needs from the supply: for each consumer cylinder whose joint follows a
-    controller's target, F1 v when the rod must extend at v = s'(q_ref) qd_ref (eq. 6), F2 |v| when it must
-    retract (the chamber its valve feeds). None unless every consumer is such a cylinder with its target
-    recorded (the target rate is differentiated from it where it is not recorded)."""
-    from .models import cylinder as cylinder_model
-    from .physics import kinematics as kin
+def signal_sources(scenario, role):
+    """{(instance, channel port): the (instance, variable) feeding the variable that plays role in that signal
+    channel} over every instance's signal channels."""
     feeds = {c.dst: c.src for c in scenario.connections}
-    targets = {}  # joint output -> (target column, target-rate column), through the controllers' channels
+    out = {}
     for inst in scenario.instances.values():
-        if inst.model == "JointPositionController":
-            for k in range(1, inst.size + 1):
-                names = [feeds.get((inst.name, f"{v}[{k}]")) for v in ("q", "q_ref", "qd_ref")]
-                if all(names):
-                    targets[names[0]] = tuple(f"{a}.{b}" for a, b in names[1:])
+        for port in inst.ports:
+            if port.kind == SIGNAL and port.var(role) and (inst.name, port.var(role)) in feeds:
+                out[(inst.name, port.name)] = feeds[(inst.name, port.var(role))]
+    return out
+
+
+def targets(scenario):
+    """{joint angle output: (target column, target-rate column)}: each signal channel that measures an angle and is
+    given its target (a controller's), through the channel's sources."""
+    measured, target, rate = (signal_sources(scenario, r) for r in ("measured_angle", "target_angle", "target_rate"))
+    return {measured[k]: tuple(f"{a}.{b}" for a, b in (target[k], rate[k])) for k in measured
+            if k in target and k in rate}
+
+
+def motion_demand(results, scenario, consumers):
+    """The flow the commanded motion needs from the supply: for each consumer whose joint follows a target (a
+    controller's), the flow its model says that motion asks (ModelSpec.supply_demand: a cylinder's F1 v when its
+    rod must extend at v = s'(q_ref) qd_ref, F2 |v| when it must retract). None unless every consumer is such an
+    instance with its target recorded (the target rate is differentiated from it where it is not recorded)."""
+    feeds, followed = {c.dst: c.src for c in scenario.connections}, targets(scenario)
     total = np.zeros(len(results.time))
     for name in consumers:
         inst = scenario.instances[name]
-        columns = targets.get(feeds.get((name, "q"))) if inst.model == "HydraulicCylinder" else None
+        demand = MODELS[inst.model].supply_demand if inst.model else None
+        angle = next((p.var("angle") for p in inst.ports if p.kind == ROTATIONAL and p.var("angle")), None)
+        columns = followed.get(feeds.get((name, angle))) if demand and angle else None
         if columns is None or columns[0] not in results.names:
             return None
         q_ref = np.asarray(results[columns[0]])  # the target rate as recorded, else from the target itself
         qd_ref = np.asarray(results[columns[1]]) if columns[1] in results.names else np.gradient(q_ref, results.time)
         p = inst.values()
-        a, L, b, d, c = cylinder_model.geometry(p)
-        for j, (q, qd) in enumerate(zip(q_ref, qd_ref)):
-            v = kin.cylinder_kinematics(float(q), a, L, b, d, c)[1] * float(qd)
-            total[j] += p["F1"] * v if v > 0.0 else -p["F2"] * v
+        total += np.array([demand(p, q, qd) for q, qd in zip(q_ref, qd_ref)])
     return total
 
 
@@ -167,56 +181,65 @@ def supply_figure(results, supply, consumers, path, asked=None):
     return Path(path)
 
 
+def figures_of(inst, kind):
+    """The variables of the instance's figure of this kind, as its model declares them, or None."""
+    return dict(MODELS[inst.model].figures).get(kind) if inst.model else None
+
+
+def recorded(results, inst, names):
+    return names is not None and all(f"{inst.name}.{v}" in results.names for v in names)
+
+
 def supply_figures(results, scenario, out_dir):
-    """supply.png (supply_<name>.png with several) for each HydraulicSupply whose outputs were recorded."""
-    supplies = [i.name for i in scenario.instances.values() if i.model == "HydraulicSupply"
-                and all(f"{i.name}.{v}" in results.names for v in ("p_s", "Q_pump", "Q_consumers"))]
+    """supply.png (supply_<name>.png with several) for each supply whose outputs were recorded, against its
+    consumers (the flow sides of its hydraulic bonds)."""
+    supplies = [i.name for i in scenario.instances.values() if recorded(results, i, figures_of(i, "supply"))]
+    hydraulic = [b for b in bonds(scenario) if b.kind == HYDRAULIC]
     paths = []
     for name in supplies:
-        consumers = sorted({c.dst[0] for c in scenario.connections if c.src == (name, "p_s")})
+        consumers = sorted({b.flow_side[0] for b in hydraulic if b.effort_side[0] == name})
         file = "supply.png" if len(supplies) == 1 else f"supply_{name}.png"
         asked = motion_demand(results, scenario, consumers)
         paths.append(supply_figure(results, name, consumers, Path(out_dir) / file, asked))
     return paths
 
 
+def joint_angles(inst):
+    """The angle variables of the instance's joints (its rotational flow-side ports), in order."""
+    return [p.var("angle") for p in inst.ports if p.kind == ROTATIONAL and p.side == FLOW_SIDE and p.var("angle")]
+
+
 def papers_example(scenario):
-    """Whether the scenario is the paper's example: its Mechanisms have the declared link data (the paper's)."""
-    mechanisms = [i for i in scenario.instances.values() if i.model == "Mechanism"]
+    """Whether the scenario is the paper's example: the instances with joints are built-in models at their default
+    size with every parameter as declared (the paper's link data)."""
+    jointed = [i for i in scenario.instances.values() if joint_angles(i)]
     declared = lambda i: all(i.parameter(n) == v.spec.start for n, v in i.variables.items()  # noqa: E731
                              if v.causality == "parameter")
-    return bool(mechanisms) and all(i.size == 3 and declared(i) for i in mechanisms)
+    return bool(jointed) and all(i.model and i.size == MODELS[i.model].default_size and declared(i) for i in jointed)
 
 
 def scenario_figures(results, scenario, out_dir, reference=None):
-    """Fig. 3 for each Mechanism instance and Fig. 4 for each HydraulicCylinder instance; with joint
-    control, the tracking of the targets and the tool path."""
+    """Fig. 3 for each instance with joints and Fig. 4 for each instance with chamber pressures; with joint control
+    (signal channels that follow a target), the tracking of the targets and the tool path."""
     out_dir, paper = Path(out_dir), papers_example(scenario)
-    paths = []
-    feeds = {c.dst: c.src for c in scenario.connections}
-    pairs = []
-    for inst in scenario.instances.values():
-        if inst.model != "JointPositionController":
-            continue
-        for k in range(1, inst.size + 1):
-            angle, target = feeds.get((inst.name, f"q[{k}]")), feeds.get((inst.name, f"q_ref[{k}]"))
-            if angle and target:
-                names = (f"{angle[0]}.{angle[1]}", f"{target[0]}.{target[1]}")
-                if all(n in results.names for n in names):
-                    pairs.append(names)
+    paths, feeds = [], {c.dst: c.src for c in scenario.connections}
+    pairs = [(f"{a[0]}.{a[1]}", target) for a, (target, _) in targets(scenario).items()]
+    pairs = [pair for pair in pairs if all(n in results.names for n in pair)]
     if pairs:
         paths.append(tracking_figure(results, pairs, out_dir / "tracking.png"))
         for inst in scenario.instances.values():
-            if inst.model == "Mechanism" and f"{inst.name}.p_tip[1]" in results.names:
+            if recorded(results, inst, figures_of(inst, "tool_path")):
                 paths.append(tip_path_figure(results, inst.name, out_dir / f"tool_path_{inst.name}.png"))
     for inst in scenario.instances.values():
-        if inst.model == "Mechanism" and f"{inst.name}.q[1]" in results.names:
-            paths.append(joint_angles_figure(results, inst.name, out_dir / f"fig3_joint_angles_{inst.name}.png",
-                                             reference, paper))
-        if inst.model == "HydraulicCylinder" and f"{inst.name}.p1" in results.names:
-            src = feeds.get((inst.name, "u"))
+        angles = joint_angles(inst)
+        if angles and recorded(results, inst, angles[:1]):
+            paths.append(joint_angles_figure(results, inst.name, angles,
+                                             out_dir / f"fig3_joint_angles_{inst.name}.png", reference, paper))
+        if recorded(results, inst, figures_of(inst, "pressures")):
+            opening = next((p.var("opening") for p in inst.ports if p.kind == SIGNAL and p.var("opening")), None)
+            src = feeds.get((inst.name, opening))
             column = f"{src[0]}.{src[1]}" if src else None
-            u = results[column] if column in results.names else np.array([inst.inputs.get("u", 1.0)])
+            u = results[column] if column in results.names else np.array([inst.inputs.get(opening, 1.0)])
             working = 1 if np.sum(u) >= 0 else 2
             paths.append(pressures_figure(results, inst.name, out_dir / f"fig4_pressures_{inst.name}.png", working,
                                           paper))

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .errors import InputError, SimulationError
-from .models import cylinder as cylinder_model
+from .models import hydraulic_cylinder as cylinder_model
 from .models import mechanism as mechanism_model
 from .models.valve_program import TABLE
 from .physics import chambers, control, rod
@@ -532,9 +532,10 @@ class MonolithicModel:
         self.scenario, self.path = scenario, scenario.path
         self.units = {name: self._unit(inst) for name, inst in scenario.instances.items()}
         self.feeds = {name: {} for name in self.units}
+        across = {(inst.name, p.var(role)) for inst in scenario.instances.values() for p in inst.ports
+                  for role in p.interface_roles()}
         for c in scenario.connections:
-            var = scenario.instances[c.dst[0]].variables[c.dst[1]]
-            if not var.spec.interface:  # the interface-model inputs model a step, which this model does not have
+            if c.dst not in across:  # the interface models model a step, which this model does not have
                 self.feeds[c.dst[0]][c.dst[1]] = (self.units[c.src[0]], c.src[1])
         self.fixed = {name: inst.values() for name, inst in scenario.instances.items()}
         self.breaks = {b for unit in self.units.values() for b in unit.breaks}

@@ -10,17 +10,18 @@ import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from types import SimpleNamespace
 
 from . import plugins
 from .errors import InputError
 from .models import MODELS, TABLE_SIZE
-from .models import cylinder as cylinder_model
+from .models.ports import EFFORT_SIDE, FLOW_SIDE, ROLES, ROTATIONAL, SIGNAL
 
 COUPLINGS = ("iqn-ils", "aitken")
 PROPAGATIONS = ("feedthrough", "after-step")
 STIFFNESS_CHECKS = ("warn", "off")
 PLAN_SETTINGS = ("step", "algorithm", "extrapolation", "propagation", "adaptive")  # what stiffness_accepted is for
-INSTANCE_KEYS = {"model", "fmu", "links", "channels", "parameters", "inputs", "description"}
+INSTANCE_KEYS = {"model", "fmu", "links", "channels", "parameters", "inputs", "description", "ports"}
 TOP_KEYS = {"description", "simulation", "instances", "connections", "record", "reference", "study"}
 REFERENCE_KEYS = {"rtol", "method"}
 MAX_SIZE = 50
@@ -46,6 +47,7 @@ class Instance:
     variables: dict[str, Variable]
     parameters: dict[str, float | int] = field(default_factory=dict)
     inputs: dict[str, float] = field(default_factory=dict)
+    ports: list = field(default_factory=list)  # models.ports.Port: the model's, or the scenario's for an FMU file
 
     @property
     def identifier(self) -> str:
@@ -221,6 +223,7 @@ def _builtin_variables(model, size):
 
 
 def _fmu_variables(path):
+    """({name: Variable}, modelName) of an FMU file's modelDescription."""
     from fmpy import read_model_description
     md = read_model_description(str(path))
     index = {i + 1: v.name for i, v in enumerate(md.modelVariables)}
@@ -229,7 +232,7 @@ def _fmu_variables(path):
     for v in md.modelVariables:
         out[v.name] = Variable(v.name, v.causality, v.unit or (v.declaredType.unit if v.declaredType else "") or "",
                                v.type, deps.get(v.name, tuple(index.values())))
-    return out
+    return out, md.modelName
 
 
 def _builtin_instance(chk, name, table, key):
@@ -247,7 +250,7 @@ def _builtin_instance(chk, name, table, key):
         size = chk.number(table[size_key], f"{key}.{size_key}", positive=True, integer=True)
         if size > MAX_SIZE:
             chk.fail(f"{key}.{size_key}", f"must be from 1 to {MAX_SIZE}, got {size}")
-    return Instance(name, model, size, None, _builtin_variables(model, size))
+    return Instance(name, model, size, None, _builtin_variables(model, size), ports=MODELS[model].ports(size))
 
 
 def _file_instance(chk, name, table, key, base):
@@ -258,10 +261,24 @@ def _file_instance(chk, name, table, key, base):
     if not fmu_path.is_file():
         chk.fail(f"{key}.fmu", f"FMU file not found: {fmu_path}")
     try:
-        variables = _fmu_variables(fmu_path)
+        variables, model_name = _fmu_variables(fmu_path)
     except Exception as error:  # fmpy raises many kinds for a broken archive
         chk.fail(f"{key}.fmu", f"not a readable FMU ({error})")
-    return Instance(name, None, None, fmu_path, variables)
+    return Instance(name, None, None, fmu_path, variables, ports=_file_ports(chk, table, key, fmu_path, variables,
+                                                                            model_name))
+
+
+def _file_ports(chk, table, key, fmu_path, variables, model_name):
+    """The ports of an FMU file: the scenario's ports table, else the OSP-IS model description beside it, else
+    none."""
+    from .osp_model_description import PortError, osp_file, ports_from_osp, ports_from_table
+    osp = osp_file(fmu_path, model_name)
+    where, read = (f"{key}.ports", lambda: ports_from_table(chk.table(table["ports"], f"{key}.ports"), variables)) \
+        if "ports" in table else (str(osp), lambda: ports_from_osp(osp, variables)) if osp else (None, list)
+    try:
+        return read()
+    except PortError as error:
+        chk.fail(where, str(error))
 
 
 def _array_problem(inst, causality, pname, flat):
@@ -317,68 +334,82 @@ def _load_instance(chk, name, table, base):
     chk.keys(table, INSTANCE_KEYS, key)
     if ("model" in table) == ("fmu" in table):
         chk.fail(key, "give exactly one of 'model' (a built-in FMU) or 'fmu' (a path to an .fmu file)")
+    if "model" in table and "ports" in table:
+        chk.fail(f"{key}.ports", f"model {table['model']} declares its own ports; a ports table is for an FMU file")
     inst = _builtin_instance(chk, name, table, key) if "model" in table else _file_instance(chk, name, table, key, base)
     _values(chk, inst, table, key, "parameters", "parameter")
     _values(chk, inst, table, key, "inputs", "input")
     return inst
 
 
-JOINT_FRAME = ("L", "rpy")  # a cylinder's joint origin and axis rotation: its joint's, in the Mechanism
+FRAME_ROLES = ("origin", "orientation")  # the joint's frame, given on both ports of a rotational bond
 
 
 def _joint_frames(chk, instances, connections):
-    """Each cylinder on a Mechanism's joint k has that joint's frame: its L and rpy are the Mechanism's
-    L[k,1..3] and rpy[k,1..3], taken from it where the scenario leaves them out, refused where they differ."""
-    feeds = {c.dst: c.src for c in connections}
-    for inst in instances.values():
-        src = feeds.get((inst.name, "q"))
-        arm = instances[src[0]] if src else None
-        if inst.model != "HydraulicCylinder" or arm is None or arm.model != "Mechanism" or not src[1].startswith("q["):
-            continue
-        k = src[1][2:-1]
-        for name in JOINT_FRAME:
-            joint = [float(arm.parameter(f"{name}[{k},{j}]")) for j in (1, 2, 3)]
-            given = [inst.parameters.get(f"{name}[{j}]") for j in (1, 2, 3)]
-            if all(v is None for v in given):
-                inst.parameters.update({f"{name}[{j}]": joint[j - 1] for j in (1, 2, 3)})
+    """Each actuator on a joint has that joint's frame: where both ports of a rotational bond declare the frame's
+    parameters (an actuator's L and rpy, a Mechanism's L[k,1..3] and rpy[k,1..3]), the effort side's are taken
+    from the flow side where the scenario leaves them out, and refused where they differ."""
+    from .master.topology import bonds
+    for bond in bonds(SimpleNamespace(instances=instances, connections=connections)):
+        (a, mine), (b, theirs) = bond.effort_side, bond.flow_side
+        inst, joint = instances[a], instances[b]
+        for role in FRAME_ROLES:
+            names, source = mine.var(role), theirs.var(role)
+            if names is None or source is None or inst.model is None:
                 continue
-            mine = [float(inst.parameter(f"{name}[{j}]")) for j in (1, 2, 3)]
-            if any(abs(a - b) > 1e-12 * max(1.0, abs(b)) for a, b in zip(mine, joint)):
-                chk.fail(f"instances.{inst.name}.parameters.{name}",
-                         f"{inst.name}.{name} = {mine} differs from {arm.name}.{name}[{k},1..3] = {joint} of the joint "
-                         f"{inst.name} drives ({src[0]}.{src[1]}); give the same values or leave {name} out (then "
-                         f"it is taken from {arm.name})")
+            value = [float(joint.parameter(n)) for n in source]
+            given = [inst.parameters.get(n) for n in names]
+            if all(v is None for v in given):
+                inst.parameters.update(dict(zip(names, value)))
+                continue
+            own = [float(inst.parameter(n)) for n in names]
+            if any(abs(x - y) > 1e-12 * max(1.0, abs(y)) for x, y in zip(own, value)):
+                group = names[0].split("[")[0]
+                chk.fail(f"instances.{a}.parameters.{group}",
+                         f"{a}.{group} = {own} differs from {b}.{_span(source)} = {value} of the joint {a} drives "
+                         f"({b}.{theirs.name}); give the same values or leave {group} out (then it is taken from {b})")
 
 
-def initial_joint_angle(scenario, inst):
-    """q of a cylinder at the start: its fixed input, its start value, or the q0 of the joint it is on
-    (None when it comes from something else)."""
-    src = {c.dst: c.src for c in scenario.connections}.get((inst.name, "q"))
-    if src is None:
-        return inst.inputs.get("q", inst.variables["q"].spec.start)
-    mech = scenario.instances[src[0]]
-    if mech.model != "Mechanism" or not src[1].startswith("q["):
-        return None
-    return mech.parameter(f"q0[{src[1][2:-1]}]")
+def _span(names):
+    """x[k,1], x[k,2], x[k,3] written as x[k,1..3]."""
+    head, first = names[0].rsplit("[", 1)[0], names[0][:-1]
+    cut = max(first.rfind(","), first.rfind("["))
+    return f"{first[:cut + 1]}{first[cut + 1:]}..{names[-1][cut + 1:-1]}]" if head else names[0]
+
+
+def initial_angles(scenario, inst):
+    """{port: angle at the start} of the instance's rotational effort-side ports: the fixed input or start value of
+    its angle, or the initial angle the joint it is on declares (None where it comes from something else)."""
+    feeds = {c.dst: c.src for c in scenario.connections}
+    out = {}
+    for port in inst.ports:
+        if port.kind != ROTATIONAL or port.side != EFFORT_SIDE or port.var("angle") is None:
+            continue
+        angle = port.var("angle")
+        src = feeds.get((inst.name, angle))
+        if src is None:
+            spec = inst.variables[angle].spec
+            out[port.name] = inst.inputs.get(angle, spec.start if spec else None)
+            continue
+        joint = scenario.instances[src[0]]
+        given = [p.var("initial_angle") for p in joint.ports if p.kind == ROTATIONAL and p.var("angle") == src[1]]
+        out[port.name] = joint.parameter(given[0]) if given and given[0] and joint.model else None
+    return out
 
 
 def instance_problem(scenario, inst):
     """(key, message) of the first thing a built-in instance's FMU would refuse at its start (its parameters
-    together, the configuration at its initial joint angle), or None: the checks of the model itself."""
+    together, the configuration at its initial joint angles), or None: the checks of the model itself."""
     if not inst.model:
         return None
-    values = inst.values()
-    for pname, allowed in MODELS[inst.model].check(values)[:1]:
+    spec, values = MODELS[inst.model], inst.values()
+    for pname, allowed in spec.check(values)[:1]:
         return f"parameters.{pname}", f"must be {allowed}, got {values[pname]!r}"
-    if inst.model == "HydraulicCylinder":
-        q0 = initial_joint_angle(scenario, inst)
-        problem = cylinder_model.configuration_problem(values, q0, initial=True) if q0 is not None else None
-        if problem:
-            return f"parameters{'.' + problem[0] if problem[0] else ''}", f"{problem[1]} at the initial configuration"
+    problem = spec.start_check(values, initial_angles(scenario, inst))
+    if problem:
+        return f"parameters{'.' + problem[0] if problem[0] else ''}", f"{problem[1]} at the initial configuration"
     return None
 
-
-# -- connections, order, record ------------------------------------------------------------------------
 
 def _parse_ref(chk, text, key, instances):
     if not isinstance(text, str) or "." not in text:
@@ -391,36 +422,117 @@ def _parse_ref(chk, text, key, instances):
     return inst, var
 
 
+WITH_MODELS = "interface models"  # a port line's third element: the interface models across the bond as well
+
+
+def _port_of(instances, text):
+    """(instance, Port) where text names an instance's port ("G1.rod", "arm.joint[1]"), else None."""
+    if not isinstance(text, str) or "." not in text:
+        return None
+    inst, name = text.split(".", 1)
+    if inst not in instances or name in instances[inst].variables:
+        return None
+    found = [p for p in instances[inst].ports if p.name == name]
+    return (inst, found[0]) if found else None
+
+
+def _port_line(chk, key, line, instances):
+    """The variable pairs a port line stands for: the roles both ports declare, each from the port whose variable
+    is an output to the one whose variable is an input (a bond's physical roles, its load pressure; with
+    "interface models" its interface models too), checked: one kind, opposite sides, units that agree."""
+    ends = [_port_of(instances, text) for text in line[:2]]
+    if not all(ends):
+        chk.fail(key, f"a port line joins two ports, got {line!r}: "
+                      + "; ".join(f"{text}: {_ports_said(instances, text)}" for text, e in zip(line, ends) if not e))
+    (a, pa), (b, pb) = ends
+    if pa.kind != pb.kind:
+        chk.fail(key, f"{line[0]} is a {pa.kind}, {line[1]} a {pb.kind}: a bond joins ports of one kind")
+    if pa.kind != SIGNAL and {pa.side, pb.side} != {EFFORT_SIDE, FLOW_SIDE}:
+        chk.fail(key, f"{line[0]} and {line[1]} are both the {pa.side} side of a {pa.kind}: one must give the "
+                      f"effort, the other the flow")
+    extras = line[2:]
+    if any(x != WITH_MODELS for x in extras):
+        chk.fail(key, f"a port line's third element may only be {WITH_MODELS!r}, got {extras!r}")
+    pairs = []
+    for role, _, _, _, meaning in ROLES[pa.kind]:
+        va, vb = pa.var(role), pb.var(role)
+        if va is None or vb is None or isinstance(va, tuple) or meaning == "parameter" or \
+                (meaning == "interface" and not extras):
+            continue
+        ca, cb = instances[a].variables[va].causality, instances[b].variables[vb].causality
+        if {ca, cb} != {"output", "input"}:
+            continue  # a role both read or both give: no connection (a supply's compliance, a signal both take)
+        ua, ub = instances[a].variables[va].unit, instances[b].variables[vb].unit
+        if ua != ub:
+            chk.fail(key, f"unit mismatch in the {role} of {line[0]} ({a}.{va}, {ua!r}) and {line[1]} ({b}.{vb}, "
+                          f"{ub!r})")
+        pairs.append([f"{a}.{va}", f"{b}.{vb}"] if ca == "output" else [f"{b}.{vb}", f"{a}.{va}"])
+    if not pairs:
+        chk.fail(key, f"{line[0]} and {line[1]} share no role to connect")
+    return pairs
+
+
+def is_port_line(instances, line):
+    """Whether a connections entry is a port line (one of its ends names a port, or it has a third element)."""
+    return len(line) == 3 or bool(_port_of(instances, line[0]) or _port_of(instances, line[1]))
+
+
+def port_line_pairs(instances, line):
+    """The variable connections a valid port line stands for, as [["from.output", "to.input"], ...]."""
+    return _port_line(_Checker(Path("<port line>")), "connections", line, instances)
+
+
+def _ports_said(instances, text):
+    inst = text.split(".", 1)[0] if isinstance(text, str) else None
+    if inst not in instances:
+        return "not an instance's port"
+    names = [p.name for p in instances[inst].ports]
+    return f"{instances[inst].identifier} has no port {text.split('.', 1)[1]!r}" + \
+        (f" (its ports: {', '.join(names)})" if names else " (it declares no ports)")
+
+
 def _connections(chk, conns, instances):
     if not isinstance(conns, list):
-        chk.fail("connections", "must be a list of [\"from.output\", \"to.input\"] pairs")
+        chk.fail("connections", "must be a list of [\"from.output\", \"to.input\"] pairs or "
+                                "[\"a.port\", \"b.port\"] port lines")
     fixed = {(n, k) for n, inst in instances.items() for k in inst.inputs}
     connections, fed = [], {}
-    for i, pair in enumerate(conns):
+    for i, line in enumerate(conns):
         key = f"connections[{i}]"
-        if not (isinstance(pair, list) and len(pair) == 2):
-            chk.fail(key, f"must be a pair [\"from.output\", \"to.input\"], got {pair!r}")
-        src, dst = _parse_ref(chk, pair[0], key, instances), _parse_ref(chk, pair[1], key, instances)
-        sv, dv = instances[src[0]].variables[src[1]], instances[dst[0]].variables[dst[1]]
-        for ref, var, want in ((pair[0], sv, "output"), (pair[1], dv, "input")):
-            if var.causality != want:
-                article = "an" if var.causality[0] in "aeiou" else "a"
-                chk.fail(key, f"{ref} is {article} {var.causality}, not an {want}")
-        if dst in fed:
-            chk.fail(key, f"{pair[1]} is already connected by connections[{fed[dst]}]")
-        if sv.unit != dv.unit:
-            chk.fail(key, f"unit mismatch: {pair[0]} is in {sv.unit!r}, {pair[1]} in {dv.unit!r}")
-        if dst in fixed:
-            chk.fail(key, f"{pair[1]} has a fixed value in instances.{dst[0]}.inputs and a connection")
-        fed[dst] = i
-        connections.append(Connection(src, dst))
+        if not (isinstance(line, list) and len(line) in (2, 3)):
+            chk.fail(key, f"must be a pair [\"from.output\", \"to.input\"] or a port line [\"a.port\", "
+                          f"\"b.port\"], got {line!r}")
+        if is_port_line(instances, line):
+            pairs = _port_line(chk, key, line, instances)
+        else:
+            pairs = [line]
+        for pair in pairs:
+            src, dst = _parse_ref(chk, pair[0], key, instances), _parse_ref(chk, pair[1], key, instances)
+            _check_pair(chk, key, pair, src, dst, instances, fixed, fed)
+            fed[dst] = i
+            connections.append(Connection(src, dst))
     for inst in instances.values():
+        across = {p.var(role) for p in inst.ports for role in p.interface_roles()}  # the plain coupling does without
         for var in inst.variables.values():
-            if (var.causality == "input" and not getattr(var.spec, "optional", False)
+            if (var.causality == "input" and not getattr(var.spec, "optional", False) and var.name not in across
                     and (inst.name, var.name) not in fed and var.name not in inst.inputs):
                 chk.fail(f"instances.{inst.name}", f"input {var.name} is neither connected nor given in "
                                                    f"instances.{inst.name}.inputs")
     return connections
+
+
+def _check_pair(chk, key, pair, src, dst, instances, fixed, fed):
+    sv, dv = instances[src[0]].variables[src[1]], instances[dst[0]].variables[dst[1]]
+    for ref, var, want in ((pair[0], sv, "output"), (pair[1], dv, "input")):
+        if var.causality != want:
+            article = "an" if var.causality[0] in "aeiou" else "a"
+            chk.fail(key, f"{ref} is {article} {var.causality}, not an {want}")
+    if dst in fed:
+        chk.fail(key, f"{pair[1]} is already connected by connections[{fed[dst]}]")
+    if sv.unit != dv.unit:
+        chk.fail(key, f"unit mismatch: {pair[0]} is in {sv.unit!r}, {pair[1]} in {dv.unit!r}")
+    if dst in fixed:
+        chk.fail(key, f"{pair[1]} has a fixed value in instances.{dst[0]}.inputs and a connection")
 
 
 def _record(chk, rec, instances, connections):

@@ -17,8 +17,9 @@ import math
 import warnings
 from dataclasses import dataclass, field
 
+from ..models.ports import ROTATIONAL
 from .observers import Observer
-from .topology import power_bonds, supply_bonds
+from .topology import bonds, given_inputs, modelled
 
 
 class StiffnessWarning(UserWarning):
@@ -66,28 +67,27 @@ class Bond:
 
 
 def bonds_of(scenario):
-    """The scenario's bonds with the variables their numbers come from, where the models have them."""
-    given = {c.dst for c in scenario.connections} | {(i.name, k) for i in scenario.instances.values()
-                                                     for k, v in i.inputs.items() if v}
+    """The scenario's bonds (master.topology.bonds) whose ports give the variables of their numbers: a rotational
+    flange's stiffness and damping on the effort side and the joint's compliance on the flow side; a hydraulic
+    port's conductance on the flow side and the supply's compliance on the effort side."""
+    given = given_inputs(scenario)
     out = []
-    into = {c.dst: i for i, c in enumerate(scenario.connections)}
-    for effort, flow in power_bonds(scenario):
-        cyl, (arm, port) = scenario.connections[effort].src[0], scenario.connections[effort].dst
-        j = port[len("Q["):-1]
-        reads = {"K": (cyl, "dQ_dq"), "D": (cyl, "dQ_dqd"), "Minv": (arm, f"Minv[{j}]")}
-        modelled = {(arm, f"K[{j}]"), (arm, f"D[{j}]"), (cyl, "Minv")} <= given
-        ends = {"effort": effort, "flow": flow}
-        if (cyl, "q") in into:
-            ends["q"] = into[(cyl, "q")]
-        out.append(Bond(f"{cyl}.Q -> {arm}.Q[{j}]", "joint", reads, modelled, ends))
-    for effort, flow in supply_bonds(scenario):
-        supply, consumer = scenario.connections[effort].src[0], scenario.connections[effort].dst[0]
-        port = scenario.connections[flow].dst[1]
-        reads = {"G": (consumer, "dQs_dps"), "C_s": (supply, "C_s")}
-        modelled = (supply, "G" + port[len("Q"):]) in given
-        out.append(Bond(f"{supply}.p_s -> {consumer}.p_s", "supply", reads, modelled,
-                        {"effort": effort, "flow": flow}))
-    return [b for b in out if all(var in scenario.instances[i].variables for i, var in b.reads.values())]
+    for b in bonds(scenario):
+        (e, effort), (f, flow) = b.effort_side, b.flow_side
+        ends = {"effort": b.effort, "flow": b.flow}
+        if b.kind == ROTATIONAL:
+            reads = {"K": (e, effort.var("stiffness")), "D": (e, effort.var("damping")),
+                     "Minv": (f, flow.var("compliance"))}
+            if b.angle is not None:
+                ends["q"] = b.angle
+            name, kind = f"{e}.{effort.var('torque')} -> {f}.{flow.var('torque')}", "joint"
+        else:
+            reads = {"G": (f, flow.var("conductance")), "C_s": (e, effort.var("compliance"))}
+            name, kind = f"{e}.{effort.var('pressure')} -> {f}.{flow.var('pressure')}", "supply"
+        if any(var is None for _, var in reads.values()):
+            continue  # a port without the interface Jacobians: nothing to hold against
+        out.append(Bond(name, kind, reads, all(modelled(b, given)), ends))
+    return out
 
 
 def limits(bond, algorithm, h, span):

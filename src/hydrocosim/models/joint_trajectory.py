@@ -2,6 +2,7 @@
 
 Standard library only: bundled into every FMU.
 """
+from .ports import signal
 from .variables import TABLE_SIZE, Var
 
 LINEAR, SMOOTHSTEP = 1, 2
@@ -38,3 +39,8 @@ def table_time_problems(p):
 
 
 problems = table_time_problems
+
+
+def ports(n):
+    """Each channel's target angle and rate."""
+    return [signal(f"channel[{k}]", target_angle=f"q_ref[{k}]", target_rate=f"qd_ref[{k}]") for k in range(1, n + 1)]

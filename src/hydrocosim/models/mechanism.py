@@ -5,6 +5,7 @@ Standard library only: bundled into every FMU; the FMU and the monolithic refere
 """
 from ..physics import dynamics as dyn
 from ..physics.kinematics import rpy_matrix
+from .ports import FLOW_SIDE, ROTATIONAL, port
 from .variables import NONNEGATIVE, PAPER_Q0, POSITIVE, Var, vector
 
 PAPER_LINK = {"L": (0.8, 0.0, 0.0), "m": 6.0, "c": (0.4, 0.0, 0.0), "I": 0.32}
@@ -36,15 +37,14 @@ def variables(n):
     out.append(Var("m_payload", par, "kg", "payload: a point mass at the end-effector point (0: none)", 0.0,
                    check=NONNEGATIVE))
     out.append(Var("tolerance", par, "1", "relative error tolerance of the state integration", 1e-10, check=POSITIVE))
-    out += [Var(f"Q[{k}]", "input", "N.m", f"generalized force on joint {k}",
-                at_start_with=(f"K[{k}]", f"D[{k}]", f"dQdt[{k}]")) for k in range(1, n + 1)]
+    out += [Var(f"Q[{k}]", "input", "N.m", f"generalized force on joint {k}") for k in range(1, n + 1)]
     out += [Var(f"K[{k}]", "input", "N.m/rad", f"stiffness dQ/dq of the actuator on joint {k}: within a step "
-                f"Q[{k}] acts as Q + K (q - q_start) + D (qd - qd_start)", optional=True, interface=True)
+                f"Q[{k}] acts as Q + K (q - q_start) + D (qd - qd_start)", optional=True)
             for k in range(1, n + 1)]
-    out += [Var(f"D[{k}]", "input", "N.m.s/rad", f"damping dQ/dqd of the actuator on joint {k}", optional=True,
-                interface=True) for k in range(1, n + 1)]
+    out += [Var(f"D[{k}]", "input", "N.m.s/rad", f"damping dQ/dqd of the actuator on joint {k}", optional=True)
+            for k in range(1, n + 1)]
     out += [Var(f"dQdt[{k}]", "input", "N.m/s", f"rate of Q[{k}] at fixed q (within a step Q[{k}] acts as "
-                f"Q + dQdt (t - t_start) + K (q - q_start) + D (qd - qd_start))", optional=True, interface=True)
+                f"Q + dQdt (t - t_start) + K (q - q_start) + D (qd - qd_start))", optional=True)
             for k in range(1, n + 1)]
     out += [Var(f"q[{k}]", "output", "rad", f"angle of joint {k}") for k in range(1, n + 1)]
     out += [Var(f"qd[{k}]", "output", "rad/s", f"rate of joint {k}") for k in range(1, n + 1)]
@@ -82,3 +82,35 @@ def chain(p, n):
         tip=vec("tip"),
     )
     return dyn.with_payload(links, p["m_payload"], vec("tip")), vec("g")
+
+
+def ports(n):
+    """Each joint k: its angle and rate out, the torque on it in, the interface models across a step both ways,
+    its initial angle and its frame."""
+    return [port(f"joint[{k}]", ROTATIONAL, FLOW_SIDE, torque=f"Q[{k}]", rate=f"qd[{k}]", angle=f"q[{k}]",
+                 stiffness=f"K[{k}]", damping=f"D[{k}]", torque_rate=f"dQdt[{k}]", compliance=f"Minv[{k}]",
+                 free_acceleration=f"qdd_free[{k}]", initial_angle=f"q0[{k}]",
+                 origin=tuple(f"L[{k},{j}]" for j in (1, 2, 3)), orientation=tuple(f"rpy[{k},{j}]" for j in (1, 2, 3)))
+            for k in range(1, n + 1)]
+
+
+def energy_columns(n):
+    return ["E_kin"] + [f"q[{k}]" for k in range(1, n + 1)]
+
+
+def energy_terms(p, run):
+    """The work done on the chain over a run: the change of its kinetic and gravity potential energy, in J."""
+    links, gravity = chain(p, run.size)
+    qs = [run(f"q[{k}]") for k in range(1, run.size + 1)]
+    ends = [dyn.potential_energy(links, [q[j] for q in qs], gravity) for j in (0, -1)]
+    e_kin = run("E_kin")
+    return {"stored": {"work on the mechanism": float(e_kin[-1] - e_kin[0]) + ends[1] - ends[0]}}
+
+
+def stored_change(p, run):
+    """(kinetic energy, change of kinetic plus potential energy since the first sample), per sample."""
+    links, gravity = chain(p, run.size)
+    e_kin = run("E_kin")
+    qs = run.np.column_stack([run(f"q[{k}]") for k in range(1, run.size + 1)])
+    potential = run.np.array([dyn.potential_energy(links, list(q), gravity) for q in qs])
+    return e_kin, (e_kin - e_kin[0]) + (potential - potential[0])

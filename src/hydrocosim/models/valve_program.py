@@ -3,6 +3,7 @@
 Standard library only: bundled into every FMU.
 """
 from .joint_trajectory import table_time_problems
+from .ports import signal
 from .variables import POSITIVE, TABLE_SIZE, Var
 
 TRIANGULAR, TABLE = 1, 2
@@ -31,3 +32,8 @@ def variables(n, table_size=TABLE_SIZE):
 def problems(p):
     """(name, allowed) problems of a ValveProgram's parameters: its table, when it is used."""
     return table_time_problems(p) if p["program"] == TABLE else []
+
+
+def ports(n):
+    """Each channel's valve opening."""
+    return [signal(f"channel[{k}]", opening=f"u[{k}]") for k in range(1, n + 1)]

@@ -13,14 +13,10 @@ class Var:
     """One FMU variable. check is POSITIVE, NONNEGATIVE, FINITE or a (low, high, text) range."""
 
     def __init__(self, name, causality, unit="1", description="", start=0.0, type="Real",
-                 check=FINITE, depends=(), optional=False, interface=False, record_with=None, at_start_with=()):
+                 check=FINITE, depends=(), optional=False, record_with=None):
         self.name, self.causality, self.unit = name, causality, unit
         self.optional = optional  # an input that may stay unconnected at its start value
-        self.interface = interface  # an interface-model input: it models the other side across a step
         self.record_with = record_with  # an output in the default record only where this input is connected
-        # an input that, where one of these inputs is connected, is the value at the step's start (an initial
-        # condition of the unit's model across the step), never a value held over the step
-        self.at_start_with = tuple(at_start_with)
         self.description, self.start, self.type = description, start, type
         self.check, self.depends = check, tuple(depends)
 

@@ -3,7 +3,7 @@ generalized): valve edges with overlap and a laminar-turbulent transition, spool
 exactly, the spool does not feel the pressures), leakage,
 relief valves, entrained air, hose compliance and volumes, a dead volume and a cavitation floor.
 
-par is a mapping with the HydraulicCylinder parameter names (see models.cylinder.feature_variables).
+par is a mapping with the HydraulicCylinder parameter names (see models.hydraulic_cylinder.feature_variables).
 """
 from . import fluid, valve
 

@@ -6,7 +6,7 @@ The line's state is the fluid stored in it since the start, S (m3): its pressure
 so that a run's fluid balance, pump = consumers + relief + S, is a linear invariant of the integration and
 holds to round-off. Energies are gauge, relative to the tank pressure the pump draws from.
 
-par is a mapping with the HydraulicSupply parameter names (see models.supply.variables).
+par is a mapping with the HydraulicSupply parameter names (see models.hydraulic_supply.variables).
 """
 import math
 

@@ -4,6 +4,7 @@ accumulator, feeding n consumers (defaults: a small fixed-displacement pump reli
 Standard library only: bundled into every FMU; the FMU and the scenario loader call the same checks.
 """
 from ..physics.supply import COMPENSATED, FIXED
+from .ports import EFFORT_SIDE, HYDRAULIC, port
 from .variables import NONNEGATIVE, POSITIVE, SWITCH, Var
 
 ETA_RANGE = (lambda v: v > 0, 1.0, "a number in (0, 1]")
@@ -51,11 +52,10 @@ def _line_variables():
 
 
 def _channel_variables(n):
-    out = [Var(f"Q[{k}]", "input", "m3/s", f"supply-port flow drawn by consumer {k}", at_start_with=(f"G[{k}]",))
-           for k in range(1, n + 1)]
+    out = [Var(f"Q[{k}]", "input", "m3/s", f"supply-port flow drawn by consumer {k}") for k in range(1, n + 1)]
     out += [Var(f"G[{k}]", "input", "m3/(s.Pa)", f"dQ[{k}]/dp_s of consumer {k}: within a step its flow acts as "
-                f"Q[{k}] + G[{k}] (p_s - p_s at the step start) (0: held)", check=NONNEGATIVE, optional=True,
-                interface=True) for k in range(1, n + 1)]
+                f"Q[{k}] + G[{k}] (p_s - p_s at the step start) (0: held)", check=NONNEGATIVE, optional=True)
+            for k in range(1, n + 1)]
     out += [Var(f"p_LS[{k}]", "input", "Pa", f"load-sensing pressure of consumer {k}", optional=True)
             for k in range(1, n + 1)]
     return out
@@ -108,3 +108,21 @@ def problems(p):
     if p["V_acc"] > 0.0 and not p["p_precharge"] < p["p_relief"]:
         out.append(("p_precharge", f"below p_relief = {p['p_relief']:g} Pa, or the accumulator never charges"))
     return out
+
+
+def ports(n):
+    """Each consumer k: the supply pressure out, its flow in, its conductance for the line's model across a step,
+    its load-sensing pressure."""
+    return [port(f"consumer[{k}]", HYDRAULIC, EFFORT_SIDE, pressure="p_s", flow=f"Q[{k}]", compliance="C_s",
+                 conductance=f"G[{k}]", load_pressure=f"p_LS[{k}]") for k in range(1, n + 1)]
+
+
+ENERGY_COLUMNS = ("E_pump", "E_relief", "E_stored")
+
+
+def energy_terms(p, run):
+    """What the pump delivered over a run, what the relief valve burned and what the line and accumulator stored,
+    gauge, in J."""
+    first_last = lambda name: float(run(name)[-1] - run(name)[0])  # noqa: E731
+    return {"source": {"pump": first_last("E_pump")}, "dissipated": {"relief valve": first_last("E_relief")},
+            "stored": {"stored in the supply line": first_last("E_stored")}}

@@ -3,9 +3,10 @@ and what follows from them (geometry, which balance the chambers need, the confi
 
 Standard library only: bundled into every FMU; the FMU and the scenario loader call the same checks.
 """
-from ..physics import chambers
+from ..physics import chambers, fluid
 from ..physics import hydraulics as hyd
 from ..physics import kinematics as kin
+from .ports import EFFORT_SIDE, FLOW_SIDE, HYDRAULIC, ROTATIONAL, port, signal
 from .variables import NONNEGATIVE, PAPER_Q0, POSITIVE, SWITCH, Var, vector
 
 MU_RANGE = (lambda v: v > 0, 1.0, "a number in (0, 1]")
@@ -133,14 +134,14 @@ def _paper_variables():
 def _port_variables():
     return [
         Var("q", "input", "rad", "joint angle q_k (start: the example's q_1, where G1's default geometry holds)",
-            PAPER_Q0[0], at_start_with=("Minv",)),
-        Var("qd", "input", "rad/s", "joint rate dq_k/dt", at_start_with=("Minv",)),
+            PAPER_Q0[0]),
+        Var("qd", "input", "rad/s", "joint rate dq_k/dt"),
         Var("u", "input", "m2", "signed valve opening: > 0 supply to piston chamber, < 0 to rod chamber"),
         Var("qdd_free", "input", "rad/s2", "joint acceleration without this actuator's force, for the joint "
-            "model across a step", optional=True, interface=True),
+            "model across a step", optional=True),
         Var("Minv", "input", "rad/(N.m.s2)", "joint compliance dqdd/dQ; > 0: within a step the joint moves "
             "as qdd_free + Minv Q from the q, qd given at the step start, 0: q and qd are held",
-            check=NONNEGATIVE, optional=True, interface=True),
+            check=NONNEGATIVE, optional=True),
         Var("Q", "output", "N.m", "generalized driving force Q_k = N_k s'_k", depends=("q", "qd")),
         Var("N", "output", "N", "rod force N_k = p1 F1 - p2 F2 (+ N_stop - N_fric)", depends=("q", "qd")),
         Var("p1", "output", "Pa", "piston chamber pressure"),
@@ -165,6 +166,19 @@ def _port_variables():
         Var("Q_leak", "output", "m3/s", "internal leakage flow, piston to rod chamber"),
         Var("Q_relief1", "output", "m3/s", "relief flow out of the piston chamber"),
         Var("Q_relief2", "output", "m3/s", "relief flow out of the rod chamber"),
+    ]
+
+
+def ports(size=None):
+    """The rod on its joint (the torque Q on it, its angle and rate back, the interface models across a step both
+    ways, the joint's frame), the supply port (p_s in, Q_supply out) and the valve's opening."""
+    return [
+        port("rod", ROTATIONAL, EFFORT_SIDE, torque="Q", rate="qd", angle="q", stiffness="dQ_dq", damping="dQ_dqd",
+             torque_rate="dQ_dt", compliance="Minv", free_acceleration="qdd_free",
+             origin=("L[1]", "L[2]", "L[3]"), orientation=("rpy[1]", "rpy[2]", "rpy[3]")),
+        port("supply", HYDRAULIC, FLOW_SIDE, pressure="p_s", flow="Q_supply", conductance="dQs_dps",
+             load_pressure="p_LS"),
+        signal("valve", opening="u"),
     ]
 
 
@@ -251,3 +265,57 @@ def configuration_problem(p, q, initial=False):
         return name, (f"the stroke [s_min, s_max] = [{p['s_min']:.4g}, {p['s_max']:.4g}] m must contain the initial "
                       f"extension s = {s:.4g} m (at q = {q:.4g} rad)")
     return None
+
+
+EDGES = ("P1", "1T", "P2", "2T")
+ENERGY_COLUMNS = ("p1", "p2", "vol1", "vol2", "s", "sd", "N_fric", "N_stop", "Q_leak", "Q_relief1", "Q_relief2") + \
+    tuple(f"P_loss_{e}" for e in EDGES)
+
+
+def energy_terms(p, run):
+    """Where the energy the cylinder drew at its supply port went (gauge, relative to its tank pressure), in J: its
+    valve's throttling, leakage and port reliefs, friction and end stops dissipated, its chambers' compression and
+    the tank pressure on the rod's area stored; the rest is its work on the joint. run: energy.RunView."""
+    np, pt, sd = run.np, p["p_tank"], run("sd")
+    valve = run.integral(sum(run(f"P_loss_{e}") for e in EDGES))
+    p1, p2 = run("p1"), run("p2")
+    leak = run.integral(run("Q_leak") * (p1 - p2) + p["G_ext1"] * (p1 - pt) ** 2 + p["G_ext2"] * (p2 - pt) ** 2)
+    relief = run.integral((p1 - pt) * run("Q_relief1") + (p2 - pt) * run("Q_relief2"))
+    friction = run.integral(run("N_fric") * sd)
+    stops = -run.integral(run("N_stop") * sd)
+    mod = (p["E"], p["air_fraction"], p["p_atm"], p["kappa"], p["E_line"])
+    stored = 0.0
+    for i in (1, 2):
+        pc, vol = run(f"p{i}"), run(f"vol{i}")
+        mid, vmid = 0.5 * (pc[1:] + pc[:-1]), 0.5 * (vol[1:] + vol[:-1])
+        modulus = np.array([fluid.effective_bulk_modulus(x, *mod) for x in mid])
+        stored += float(np.sum((mid - pt) * vmid / modulus * np.diff(pc)))
+    s = run("s")
+    stored -= pt * (p["F1"] - p["F2"]) * (s[-1] - s[0])
+    return {"dissipated": {"valve": valve, "leakage and port reliefs": leak + relief, "friction": friction,
+                           "end stops": stops}, "stored": {"stored in the chambers": stored}}
+
+
+def stored_change(p, run):
+    """(None, the change of the locked fluid's energy -(p + E) V since the run's first sample): its change taken
+    as (p - p_a) V + (p_a + E)(V - V_a), which keeps the round-off of the constant part E V (about 1e5 J) far
+    below the kinetic energy."""
+    change = 0.0
+    for i in (1, 2):
+        pc, vol = run(f"p{i}"), run(f"vol{i}")
+        change = change - ((pc - pc[0]) * vol + (pc[0] + p["E"]) * (vol - vol[0]))
+    return None, change
+
+
+def start_problem(p, angles):
+    """The configuration problem at the rod's initial joint angle, where it is known (scenario.initial_angles)."""
+    q0 = angles.get("rod")
+    return configuration_problem(p, q0, initial=True) if q0 is not None else None
+
+
+def supply_demand(p, q, qd):
+    """The supply flow a joint motion (angle q, rate qd) asks of the valve: F1 v where the rod must extend at
+    v = s'(q) qd (eq. 6), F2 |v| where it must retract (the chamber the valve feeds)."""
+    a, L, b, d, c = geometry(p)
+    v = kin.cylinder_kinematics(float(q), a, L, b, d, c)[1] * float(qd)
+    return p["F1"] * v if v > 0.0 else -p["F2"] * v

@@ -2,6 +2,7 @@
 
 Standard library only: bundled into every FMU.
 """
+from .ports import signal
 from .variables import NONNEGATIVE, POSITIVE, SIGN_RANGE, Var
 
 
@@ -32,3 +33,9 @@ def variables(n):
     out += [Var(f"I[{k}]", "output", "rad.s", f"integral I of the error of channel {k} (the integrator state)")
             for k in range(1, n + 1)]
     return out
+
+
+def ports(n):
+    """Each channel: the joint's target and measured angle and rate in, the valve opening out."""
+    return [signal(f"channel[{k}]", target_angle=f"q_ref[{k}]", target_rate=f"qd_ref[{k}]", measured_angle=f"q[{k}]",
+                   measured_rate=f"qd[{k}]", opening=f"u[{k}]") for k in range(1, n + 1)]
