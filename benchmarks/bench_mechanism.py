@@ -90,7 +90,7 @@ def best(funcs, repeat):
 # ---------------------------------------------------------------- A. the core
 
 def seed_chain():
-    from hydrocosim.reference import chain_of
+    from hydrocosim.reference.mechanism import chain_of
     sc = load_scenario(SEED)
     return chain_of(sc.instances["arm"])
 
@@ -198,8 +198,8 @@ def instantiate(path, name):
         del sys.modules[module]
     archive = FmuArchive(path)
     slave = Slave(archive, name)
-    entry = sys.modules.get("mechanism3_entry")
-    return archive, slave, (Path(entry.model_module.__file__).parent if entry else None)
+    module = sys.modules.get("hydrocosim_fmu_mechanism")
+    return archive, slave, (Path(module.__file__).parent if module else None)
 
 
 def seed_parameters():

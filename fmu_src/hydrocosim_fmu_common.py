@@ -6,15 +6,17 @@ from the parameters), initial_state, compute_outputs (read lazily, when an input
 advance (one step); configuration_problem, if the model can be inconsistent at its start.
 """
 import copy
+import importlib
 import math
 import sys
+from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
-from hydrocosim_fmu_core.models import TABLE_SIZE, UNITS
+from hydrocosim_fmu_core.models import MODELS, TABLE_SIZE, UNITS
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
               "output": Fmi2Causality.output}
@@ -30,6 +32,30 @@ def instantiate(model_class, kwargs):
         first = sys.path.index(resources)
         sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != resources]
     return model_class(**kwargs)
+
+
+_CLASSES = {}  # (model, size) -> its class, made once per process
+
+
+def model_class(model, size=None, load=importlib.import_module):
+    """The FMU class of a registered model at its build-time size: the class named as the model in its module,
+    hydrocosim_fmu_<its fmu_src file> (load imports that module), or a subclass named as its identifier
+    (Mechanism3) with the size set."""
+    key = (model, size)
+    if key not in _CLASSES:
+        spec = MODELS[model]
+        cls = getattr(load(f"hydrocosim_fmu_{spec.script[:-len('.py')]}"), model)
+        if size is not None:
+            cls = type(spec.identifier(size), (cls,), {spec.size_attribute: size, "__module__": cls.__module__})
+        _CLASSES[key] = cls
+    return _CLASSES[key]
+
+
+def entry_instance(entry, kwargs):
+    """The instance of the model that <entry>.txt names with its size, the file beside pythonfmu's entry script
+    in this instance's resources (not where the entry module was first imported from: that FMU may be gone)."""
+    model, *size = (Path(kwargs["resources"]) / f"{entry}.txt").read_text().split()
+    return instantiate(model_class(model, int(size[0]) if size else None), kwargs)
 
 
 def _reader(kind):

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from hydrocosim import integrator_checks as checks
 from hydrocosim.models.hydraulic_cylinder import variables as cylinder_variables
 from hydrocosim.physics import chambers, stiff
 from hydrocosim.physics import hydraulics as hy
@@ -153,7 +154,7 @@ def test_substeps_on_the_seed_open_valve_steps(seed_reference):
         k = 0.7 * abs(u[i + 1]) * math.sqrt(2.0 / 800.0)
         args = ((1.3e9 / vol1, k, P_SUPPLY, -F1 * sd[i]), (1.3e9 / vol2, k, P_TANK, F2 * sd[i]))
         for c, (rate, kc, src, w) in enumerate(args):
-            p_old[c], subs[c], n = hy.integrate_chamber(p_old[c], h, rate, kc, src, w, atol, subs[c])
+            p_old[c], subs[c], n = checks.integrate_chamber(p_old[c], h, rate, kc, src, w, atol, subs[c])
             old_substeps.append(n)
             p_new[c] = hy.chamber_step_exact(p_new[c], h, rate, kc, src, w, newton)
             worst = max(worst, abs(p_old[c] - p_new[c]))
@@ -295,7 +296,7 @@ def test_fsal_integration_against_radau_and_its_evaluation_count(valve_order):
     def counted_fd(t, p):
         calls_fd.append(t)
         return f(t, p)
-    p_fd, _ = stiff.integrate_stiff(counted_fd, p0, h, atol, [par["p_supply"]] * 2)
+    p_fd, _ = checks.integrate_stiff(counted_fd, p0, h, atol, [par["p_supply"]] * 2)
     # the same method with a finite-difference Jacobian: the same result up to the W-method's dependence on
     # the Jacobian, far below the tolerance (measured: < 2e-5 Pa)
     assert max(abs(a - b) for a, b in zip(p_fd, p)) < 1e-3 * atol[0]

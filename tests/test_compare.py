@@ -12,6 +12,7 @@ from conftest import ROOT
 from hydrocosim.cli import main
 from hydrocosim.compare import compare_files
 from hydrocosim.results import Results, read_csv
+from hydrocosim.scenario import load_scenario
 
 T = np.round(np.arange(11) * 0.1, 12)  # 0, 0.1, ..., 1 s
 
@@ -131,7 +132,7 @@ SHIPPED = sorted(p.name for p in (ROOT / "scenarios").glob("*.toml"))
 @pytest.mark.parametrize("name", SHIPPED, ids=[n.split(".")[0] for n in SHIPPED])
 def test_run_compare_on_every_shipped_scenario(tmp_path, fmu_dir, name, capsys):
     """run --compare writes results.csv, reference.csv beside it and the comparison, on every shipped scenario."""
-    assert len(SHIPPED) == 9
+    assert len(SHIPPED) == 10
     out = tmp_path / "out"
     out.mkdir()
     (out / "compare.png").write_text("an earlier comparison")
@@ -139,7 +140,11 @@ def test_run_compare_on_every_shipped_scenario(tmp_path, fmu_dir, name, capsys):
                  "--no-progress", "--no-plots", "--fmu-dir", str(fmu_dir)]) == 0
     assert not (out / "compare.png").exists()  # a run removes an earlier comparison
     run, ref = read_csv(out / "results.csv"), read_csv(out / "reference.csv")
-    assert np.array_equal(run.time, ref.time) and ref.names == [n for n in run.names if ".dQ_" not in n]
+    sc = load_scenario(ROOT / "scenarios" / name)
+    across = {f"{inst.name}.{p.var(role)}" for inst in sc.instances.values() for p in inst.ports
+              for role in p.interface_roles()}  # the interface variables: the reference may lack only these
+    assert np.array_equal(run.time, ref.time) and ref.names == [n for n in run.names if n in ref.names]
+    assert set(run.names) - set(ref.names) <= across
     table = (out / "compare.csv").read_text().splitlines()
     assert len(table) == len(ref.names) + 1 and np.all(np.isfinite(ref.values))
     assert "common variables" in capsys.readouterr().out

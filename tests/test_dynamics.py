@@ -14,8 +14,8 @@ import zlib
 import numpy as np
 import pytest
 
+from hydrocosim import integrator_checks as checks
 from hydrocosim.physics import dynamics as dyn
-from hydrocosim.physics import integrators
 from hydrocosim.physics import kinematics as kin
 
 FD = 1e-6
@@ -312,7 +312,7 @@ def test_energy_conserved_free_planar_arm():
 
     y0 = [1.396, -0.524, -1.222, 1.5, -2.0, 1.0]
     t0 = dyn.kinetic_energy(chain, y0[:n], y0[n:])
-    y, _, count = integrators.integrate_dopri(f, 0.0, y0, 1.0, rtol=1e-11, atol=1e-12)
+    y, _, count = checks.integrate_dopri(f, 0.0, y0, 1.0, rtol=1e-11, atol=1e-12)
     t1 = dyn.kinetic_energy(chain, y[:n], y[n:])
     assert count > 10
     assert abs(t1 - t0) <= 1e-8 * t0

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from fmu_helpers import Single
+from hydrocosim import integrator_checks as checks
 from hydrocosim.build import build_fmu
 from hydrocosim.physics import dynamics as dyn
 from hydrocosim.physics import integrators, linalg, unrolled
@@ -207,7 +208,7 @@ def test_rk43_orders():
     error of the embedded third-order solution) shrinks as h^4."""
     f = arm_rate(paper_arm(), [0.0, 0.0, 0.0])
     y0 = [1.396, -0.524, -1.222, 1.5, -2.0, 1.0]
-    exact, _, _ = integrators.integrate_dopri(f, 0.0, y0, 0.5, rtol=1e-13, atol=1e-13)
+    exact, _, _ = checks.integrate_dopri(f, 0.0, y0, 0.5, rtol=1e-13, atol=1e-13)
     errors, estimates = [], []
     for steps in (25, 50, 100):
         h, y, k1 = 0.5 / steps, list(y0), f(0.0, y0)
@@ -227,7 +228,7 @@ def test_rk43_meets_its_tolerance_and_fewer_evaluations_than_dopri():
     costs fewer evaluations than Dormand-Prince at the same tolerance over 1 ms steps (the FMU's case)."""
     chain = paper_arm()
     y0 = [1.396, -0.524, -1.222, 1.5, -2.0, 1.0]
-    exact, _, _ = integrators.integrate_dopri(arm_rate(chain, [0.0] * 3), 0.0, y0, 1.0, rtol=1e-13, atol=1e-13)
+    exact, _, _ = checks.integrate_dopri(arm_rate(chain, [0.0] * 3), 0.0, y0, 1.0, rtol=1e-13, atol=1e-13)
     for tol in (1e-6, 1e-8, 1e-10):
         y, _, count = integrators.integrate_rk43(arm_rate(chain, [0.0] * 3), 0.0, y0, 1.0, tol, tol)
         assert count > 5 and max(abs(a - b) for a, b in zip(y, exact)) < 100 * tol
@@ -238,7 +239,7 @@ def test_rk43_meets_its_tolerance_and_fewer_evaluations_than_dopri():
         t = i * 1e-3
         y_rk, s_rk, _ = integrators.integrate_rk43(arm_rate(chain, [0.0] * 3, calls["rk43"]), t, y_rk, 1e-3,
                                                    1e-10, 1e-10, s_rk)
-        y_dp, s_dp, _ = integrators.integrate_dopri(arm_rate(chain, [0.0] * 3, calls["dopri"]), t, y_dp, 1e-3,
+        y_dp, s_dp, _ = checks.integrate_dopri(arm_rate(chain, [0.0] * 3, calls["dopri"]), t, y_dp, 1e-3,
                                                     1e-10, 1e-10, s_dp)
     assert len(calls["rk43"]) == 5 * 200 and len(calls["dopri"]) == 7 * 200  # one substep each, none refused
     assert max(abs(a - b) for a, b in zip(y_rk, y_dp)) < 1e-11
@@ -263,8 +264,7 @@ def test_rk43_starts_the_next_interval_with_the_substep_before_the_cut():
 
 def fmu_globals():
     """The module globals the running Mechanism FMU's methods use (the FMU runs in this process)."""
-    entry = sys.modules["mechanism3_entry"]
-    return entry.model_module.Mechanism3.__mro__[1].advance.__globals__
+    return sys.modules["hydrocosim_fmu_mechanism"].Mechanism.advance.__globals__
 
 
 def counting(monkeypatch, module, names):
@@ -405,7 +405,7 @@ def test_fmu_stays_within_1e9_rad_of_the_dormand_prince_integration(fmu_dir):
                 m = dyn.composite_mass_matrix(chain, s[:3])
                 h = dyn.rnea(chain, s[:3], s[3:], [0.0] * 3, gravity)
                 return s[3:] + linalg.cholesky_solve(m, [a - b for a, b in zip(tau, h)])
-            y, substep, _ = integrators.integrate_dopri(f, t, y, 1e-3, 1e-10, 1e-10, substep)
+            y, substep, _ = checks.integrate_dopri(f, t, y, 1e-3, 1e-10, 1e-10, substep)
             worst = max(worst, max(abs(a - b) for a, b in zip(arm.get(*STATE)[:3], y[:3])))
     assert max(abs(x) for x in y[3:]) > 0.3  # the arm moved
     assert worst < 1e-9

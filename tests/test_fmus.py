@@ -226,6 +226,6 @@ def test_fmu_reference_tables_are_the_declared_interfaces():
     from conftest import ROOT
     from hydrocosim.fmu_reference import tables
     page = (ROOT / "docs" / "fmus.md").read_text()
-    assert len(tables()) == 6
+    assert len(tables()) == 7
     for head, (ports, variables) in tables().items():
         assert head in page and ports in page and variables in page, head

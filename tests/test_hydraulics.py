@@ -11,6 +11,7 @@ from types import SimpleNamespace
 import pytest
 from scipy.integrate import solve_ivp
 
+from hydrocosim import integrator_checks as checks
 from hydrocosim.physics import hydraulics as hy
 
 MU, RHO = 0.7, 800.0
@@ -181,7 +182,7 @@ def test_implicit_orifice_stage_solves_its_equation():
         n_pos += c > 0
         n_neg += c < 0
         n_zero_b += b == 0.0
-        p = hy.implicit_orifice_stage(rhs, beta, rate, k, p_src, w)
+        p = checks.implicit_orifice_stage(rhs, beta, rate, k, p_src, w)
         scale = max(abs(p), abs(p_src), abs(rhs), abs(beta * rate * w))
         n_near += abs(p - p_src) < 1e-6 * p_src
         res = stage_residual(p, rhs, beta, rate, k, p_src, w)
@@ -205,7 +206,7 @@ def test_implicit_orifice_stage_solves_its_equation():
 def test_implicit_orifice_stage_is_backward_euler():
     """With rhs = p_n, beta = h the stage is one implicit Euler step: p = p_n + h f(p)."""
     p0, h = 3e5, 1e-5
-    p = hy.implicit_orifice_stage(p0, h, RATE, K, P_SUPPLY, W)
+    p = checks.implicit_orifice_stage(p0, h, RATE, K, P_SUPPLY, W)
     f = RATE * (K * math.sqrt(P_SUPPLY - p) + W)
     assert p == pytest.approx(p0 + h * f, rel=1e-13)
     assert p0 < p < P_SUPPLY
@@ -220,7 +221,7 @@ def test_integrate_chamber_closed_valve_is_linear():
         h = 10 ** rng.uniform(-5, -2)
         rate = 10 ** rng.uniform(10, 14)
         w = rng.uniform(-1e-5, 1e-5)
-        p, _, count = hy.integrate_chamber(p0, h, rate, 0.0, P_SUPPLY, w, atol=1e-6 * P_SUPPLY)
+        p, _, count = checks.integrate_chamber(p0, h, rate, 0.0, P_SUPPLY, w, atol=1e-6 * P_SUPPLY)
         exact = p0 + h * rate * w
         assert p == pytest.approx(exact, rel=1e-12, abs=1e-12 * max(abs(p0), abs(h * rate * w)))
         assert count >= 1
@@ -239,7 +240,7 @@ def test_integrate_chamber_fills_monotonically_without_overshoot():
         p = p0
         history = [p]
         for _ in range(40):
-            p, _, _ = hy.integrate_chamber(p, 2e-4, rate, K, P_SUPPLY, 0.0, atol)
+            p, _, _ = checks.integrate_chamber(p, 2e-4, rate, K, P_SUPPLY, 0.0, atol)
             history.append(p)
         for before, after in zip(history, history[1:]):
             assert after >= before - atol
@@ -252,7 +253,7 @@ def test_integrate_chamber_fills_monotonically_without_overshoot():
     # from above: the pressure falls towards p_src and never drops below it by more than atol
     p, atol = 2e6, 1e-6 * P_SUPPLY
     for _ in range(40):
-        new, _, _ = hy.integrate_chamber(p, 2e-4, RATE, K, P_SUPPLY, 0.0, atol)
+        new, _, _ = checks.integrate_chamber(p, 2e-4, RATE, K, P_SUPPLY, 0.0, atol)
         assert P_SUPPLY - atol <= new <= p + atol
         p = new
     assert p == pytest.approx(P_SUPPLY, rel=0, abs=atol)
@@ -265,16 +266,16 @@ def test_integrate_chamber_against_radau():
     p0, h = 1e5, 1e-3
     ref = reference(p0, h, RATE, K, P_SUPPLY, W)
     atol = 1e-10 * P_SUPPLY
-    p, _, count = hy.integrate_chamber(p0, h, RATE, K, P_SUPPLY, W, atol)
+    p, _, count = checks.integrate_chamber(p0, h, RATE, K, P_SUPPLY, W, atol)
     err = abs(p - ref)
     assert err < 0.02  # Pa; ~1.3e-8 of p_src
     # the same substeps by implicit Euler (1st order): orders of magnitude worse
     pe = p0
     for _ in range(count):
-        pe = hy.implicit_orifice_stage(pe, h / count, RATE, K, P_SUPPLY, W)
+        pe = checks.implicit_orifice_stage(pe, h / count, RATE, K, P_SUPPLY, W)
     assert abs(pe - ref) > 1e4 * err
     # the whole interval in a single implicit Euler step is worse still
-    p1 = hy.implicit_orifice_stage(p0, h, RATE, K, P_SUPPLY, W)
+    p1 = checks.implicit_orifice_stage(p0, h, RATE, K, P_SUPPLY, W)
     assert abs(p1 - ref) > 1e5 * err
 
 
@@ -285,7 +286,7 @@ def test_integrate_chamber_error_scales_like_second_order():
     ref = reference(p0, h, RATE, K, P_SUPPLY, W)
     errs = []
     for atol in (1e-6 * P_SUPPLY, 1e-8 * P_SUPPLY, 1e-10 * P_SUPPLY):
-        p, _, _ = hy.integrate_chamber(p0, h, RATE, K, P_SUPPLY, W, atol)
+        p, _, _ = checks.integrate_chamber(p0, h, RATE, K, P_SUPPLY, W, atol)
         errs.append(abs(p - ref))
     for coarse, fine in zip(errs, errs[1:]):
         assert 14.0 < coarse / fine < 35.0, errs
@@ -301,12 +302,12 @@ def test_tr_bdf2_step_is_second_order():
     dts = (5e-5, 2.5e-5, 1.25e-5, 6.25e-6)
     for dt in dts:
         ref = reference(p0, dt, RATE, K, P_SUPPLY, W, rtol=1e-13)
-        errs.append(hy.tr_bdf2_step(p0, dt, RATE, K, P_SUPPLY, W) - ref)
+        errs.append(checks.tr_bdf2_step(p0, dt, RATE, K, P_SUPPLY, W) - ref)
     for coarse, fine in zip(errs, errs[1:]):
         assert abs(fine) > 1e-6  # well above the reference's own error
         assert 7.0 < coarse / fine < 9.0, errs
 
 
 def test_tr_bdf2_step_closed_valve_exact():
-    p = hy.tr_bdf2_step(2e5, 1e-4, RATE, 0.0, P_SUPPLY, W)
+    p = checks.tr_bdf2_step(2e5, 1e-4, RATE, 0.0, P_SUPPLY, W)
     assert p == pytest.approx(2e5 + 1e-4 * RATE * W, rel=1e-13)

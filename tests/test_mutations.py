@@ -17,8 +17,9 @@ def first_connection(text):
 
 
 def cylinder_of(path):
+    """The first actuator of the scenario: an instance whose port gives a bond its effort (a cylinder, a motor)."""
     sc = load_scenario(path)
-    return next(i.name for i in sc.instances.values() if i.model == "HydraulicCylinder")
+    return next(i.name for i in sc.instances.values() if any(p.side == "effort" for p in i.ports))
 
 
 def add_parameter(text, cyl, line):

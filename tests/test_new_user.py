@@ -76,12 +76,12 @@ def test_a_build_that_cannot_compile_is_one_message_with_exit_1(tmp_path):
 
 
 def test_a_failing_reference_solver_is_one_message_with_exit_1(tmp_path, monkeypatch, capsys):
-    from hydrocosim import reference
+    from hydrocosim.reference import events
 
     class Failed:
         success, message, nfev = False, "Required step size is less than spacing between numbers.", 1
 
-    monkeypatch.setattr(reference, "solve_ivp", lambda *a, **k: Failed())
+    monkeypatch.setattr(events, "solve_ivp", lambda *a, **k: Failed())
     assert main(["reference", str(SEED), "--out", str(tmp_path / "r"), "--stop", "0.01"]) == 1
     err = capsys.readouterr().err
     assert "reference: the solver failed on" in err and len(err.strip().splitlines()) == 1

@@ -23,7 +23,7 @@ from hydrocosim.cli import main
 from hydrocosim.master import co_simulate
 from hydrocosim.models import MODELS
 from hydrocosim.physics import valve
-from hydrocosim.reference import UNIT_CLASSES, solve_reference
+from hydrocosim.reference import solve_reference, unit_class
 from hydrocosim.results import Results
 from hydrocosim.scenario import Connection, load_scenario
 
@@ -57,7 +57,7 @@ def max_error(a, b, names, mask=slice(None)):
 
 
 def test_every_built_in_model_has_a_monolithic_form():
-    assert set(UNIT_CLASSES) == set(MODELS)
+    assert all(unit_class(model) is not None for model in MODELS)
 
 
 @pytest.mark.parametrize("name", CASES)

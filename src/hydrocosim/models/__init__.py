@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 from . import (
     hydraulic_cylinder,
+    hydraulic_motor,
     hydraulic_supply,
     joint_position_controller,
     joint_trajectory,
@@ -89,6 +90,11 @@ MODELS = {spec.name: spec for spec in (
     ModelSpec("JointPositionController", "joint_position_controller.py", joint_position_controller.variables,
               "PID with feed-forward: joint targets to valve openings", "channels", "n_channels", default_size=3,
               ports=joint_position_controller.ports),
+    ModelSpec("HydraulicMotor", "hydraulic_motor.py", hydraulic_motor.variables,
+              "a valve-controlled hydraulic motor turning a joint through a gear (a slew, a swing)",
+              check=hydraulic_motor.problems, ports=hydraulic_motor.ports,
+              energy=Energy(lambda n: hydraulic_motor.ENERGY_COLUMNS, hydraulic_motor.energy_terms),
+              figures=(("pressures", ("p1", "p2")),), supply_demand=hydraulic_motor.supply_demand),
     ModelSpec("HydraulicSupply", "hydraulic_supply.py", hydraulic_supply.variables,
               "a flow-limited pump, relief valve and supply line feeding n consumers", "channels", "n_channels",
               hydraulic_supply.problems, default_size=3, ports=hydraulic_supply.ports,

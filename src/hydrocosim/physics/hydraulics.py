@@ -98,61 +98,6 @@ def relaxing_chambers(moduli, vols, areas, conductances, inflows, h, s_prime):
     return [k1 * ramp1, k2 * ramp2], damp, rate
 
 
-def implicit_orifice_stage(rhs, beta, rate, k, p_src, w):
-    """Solve p - beta*rate*(k sign(p_src-p) sqrt|p_src-p| + w) = rhs for p in closed form.
-
-    This is one implicit stage of dp/dt = rate (Qin(p) + w) with Qin the orifice flow from a
-    source at p_src (k = mu A sqrt(2/rho) >= 0). With y = sign(x) sqrt|x|, x = p_src - p,
-    the stage is y|y| + b y = c, monotone in y, so no Newton iteration is needed even where
-    the square root has an infinite slope (x = 0).
-    """
-    b = beta * rate * k
-    c = p_src - rhs - beta * rate * w
-    if b == 0.0:
-        return p_src - c
-    y = 2.0 * c / (b + math.sqrt(b * b + 4.0 * abs(c)))
-    return p_src - y * abs(y)
-
-
-_GAMMA = 2.0 - math.sqrt(2.0)
-
-
-def tr_bdf2_step(p, h, rate, k, p_src, w):
-    """One TR-BDF2 step (L-stable, 2nd order) of dp/dt = rate (k sqrt-law(p_src - p) + w)."""
-    g = _GAMMA
-    f0 = rate * (k * signed_sqrt(p_src - p) + w)
-    pg = implicit_orifice_stage(p + 0.5 * g * h * f0, 0.5 * g * h, rate, k, p_src, w)
-    rhs = (pg - (1.0 - g) ** 2 * p) / (g * (2.0 - g))
-    return implicit_orifice_stage(rhs, (1.0 - g) / (2.0 - g) * h, rate, k, p_src, w)
-
-
-def integrate_chamber(p, h, rate, k, p_src, w, atol, substep=None):
-    """Advance one chamber's pressure over h with held inputs by adaptive TR-BDF2.
-
-    The local error is estimated by step doubling; returns (p, last accepted substep, substeps).
-    """
-    t = 0.0
-    dt = h if substep is None else min(substep, h)
-    count = 0
-    while t < h:
-        dt = min(dt, h - t)
-        full = tr_bdf2_step(p, dt, rate, k, p_src, w)
-        half = tr_bdf2_step(p, 0.5 * dt, rate, k, p_src, w)
-        half = tr_bdf2_step(half, 0.5 * dt, rate, k, p_src, w)
-        err = abs(half - full) / 3.0
-        if err <= atol or dt <= h * 1e-12:
-            t += dt
-            p = half
-            count += 1
-            factor = 2.0 if err == 0.0 else min(2.0, max(0.2, 0.9 * (atol / err) ** (1.0 / 3.0)))
-            dt *= factor
-        else:
-            dt *= max(0.1, 0.9 * (atol / err) ** (1.0 / 3.0))
-        if count > 100000:
-            raise ArithmeticError("chamber pressure integration did not converge")
-    return p, dt, count
-
-
 def locked_chamber_energy(p, vol, e):
     """-(p + E) V: energy stored in a locked chamber, up to a constant.
 

@@ -3,62 +3,10 @@
 `integrate_rk43`, what the Mechanism FMU steps with: the classical fourth-order Runge-Kutta method with a
 fifth, first-same-as-last stage f(t + h, y_new) and the embedded third-order solution on it (weights 1/6,
 1/3, 1/3, 0, 1/6), so the error estimate is h/6 (k4 - k5). Four new evaluations a step where
-Dormand-Prince 5(4) (`integrate_dopri`) takes six; the fifth lands on the end state, where the FMU needs
-the dynamics anyway (outputs, the next step's first stage).
+Dormand-Prince 5(4) (hydrocosim.integrator_checks, what the tests check it against) takes six; the fifth lands on
+the end state, where the FMU needs the dynamics anyway (outputs, the next step's first stage).
 """
 import math
-
-_C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
-_A = (
-    (),
-    (1 / 5,),
-    (3 / 40, 9 / 40),
-    (44 / 45, -56 / 15, 32 / 9),
-    (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
-    (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
-    (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
-)
-_B = _A[6] + (0.0,)
-_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
-
-
-def dopri_step(f, t, y, h, k1):
-    """One Dormand-Prince step: (y_new, f(y_new), error estimate vector)."""
-    ks = [k1]
-    for i in range(1, 7):
-        yi = [y[j] + h * sum(_A[i][m] * ks[m][j] for m in range(i)) for j in range(len(y))]
-        ks.append(f(t + _C[i] * h, yi))
-        if i == 6:
-            y_new = yi
-    err = [h * sum(_E[m] * ks[m][j] for m in range(7)) for j in range(len(y))]
-    return y_new, ks[6], err
-
-
-def integrate_dopri(f, t, y, h, rtol, atol, substep=None, max_steps=100000):
-    """Advance y' = f(t, y) over [t, t + h] with error control; returns (y, last substep, count)."""
-    t_end = t + h
-    dt = h if substep is None else min(substep, h)
-    k1 = f(t, y)
-    count = 0
-    while t_end - t > 1e-15 * max(1.0, abs(t_end)):
-        dt = min(dt, t_end - t)
-        y_new, k_new, err = dopri_step(f, t, y, dt, k1)
-        scale_err = math.sqrt(sum((e / (atol + rtol * max(abs(a), abs(b)))) ** 2
-                                  for e, a, b in zip(err, y, y_new)) / len(y))
-        if not math.isfinite(scale_err):
-            raise ArithmeticError("non-finite state in the mechanism integration")
-        if scale_err <= 1.0:
-            t += dt
-            y, k1 = y_new, k_new
-            count += 1
-            dt *= 5.0 if scale_err == 0.0 else min(5.0, max(0.2, 0.9 * scale_err ** -0.2))
-        else:
-            dt *= max(0.1, 0.9 * scale_err ** -0.2)
-        if count > max_steps or dt < 1e-14 * h:
-            raise ArithmeticError(f"mechanism integration did not converge (more than {max_steps} substeps or a "
-                                  f"substep below 1e-14 of the step: the torques drive the joints faster than "
-                                  f"the step can follow)")
-    return y, dt, count
 
 
 def rk43_step(f, t, y, h, k1):
@@ -103,7 +51,11 @@ def integrate_rk43(f, t, y, h, rtol, atol, substep=None, max_steps=100000):
         else:
             dt *= max(0.1, 0.9 * scale_err ** -0.25)
         if count > max_steps or dt < 1e-14 * h:
-            raise ArithmeticError(f"mechanism integration did not converge (more than {max_steps} substeps or a "
-                                  f"substep below 1e-14 of the step: the torques drive the joints faster than "
-                                  f"the step can follow)")
+            raise ArithmeticError(not_converged(max_steps))
     return y, dt, count
+
+
+def not_converged(max_steps):
+    """The message of a substep control that gave up."""
+    return (f"mechanism integration did not converge (more than {max_steps} substeps or a substep below 1e-14 "
+            f"of the step: the torques drive the joints faster than the step can follow)")

@@ -5,32 +5,6 @@ _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
 
 
-def jacobian(f, t, y, fy, scale):
-    """Forward-difference Jacobian of f(t, .) at y, increments relative to `scale` per state."""
-    n = len(y)
-    cols = []
-    for j in range(n):
-        dy = 1e-7 * max(abs(y[j]), scale[j])
-        yj = list(y)
-        yj[j] += dy
-        fj = f(t, yj)
-        cols.append([(fj[i] - fy[i]) / dy for i in range(n)])
-    return [[cols[j][i] for j in range(n)] for i in range(n)]
-
-
-def integrate_stiff(f, y, h, atol, scale, substep=None, project=None, max_steps=200000):
-    """Advance y' = f(t, y) over t in [0, h] by the adaptive Rosenbrock method above (per state tolerance
-    atol[i]); `project` maps each accepted state onto its admissible set. The Jacobian is formed at the
-    start and again after a rejected substep (a W-method keeps its order with an outdated one), here by
-    forward differences (increments relative to `scale`); integrate_stiff_fsal takes an analytic one.
-    Returns (y, last substep)."""
-    def linearization(t, y, fy):
-        dt_t = 1e-7 * h
-        return jacobian(f, t, y, fy, scale), [(a - b) / dt_t for a, b in zip(f(t + dt_t, y), fy)]
-    y, dt, _ = integrate_stiff_fsal(f, y, h, atol, linearization, substep, project, max_steps)
-    return y, dt
-
-
 def lu_factor(a):
     """(lu, pivots) of a small dense matrix by Gaussian elimination with partial pivoting."""
     n = len(a)
@@ -113,10 +87,11 @@ def _controlled(step, linearize, f, y, h, atol, substep, max_steps, project, wha
 
 
 def integrate_stiff_fsal(f, y, h, atol, linearization, substep=None, project=None, max_steps=200000):
-    """integrate_stiff with a given linearization(t, y, f(t, y)) -> (df/dy, df/dt) (analytic, say), and f
-    evaluated only where the method needs it: the last stage f(t + h, y_new) of an accepted step is the
-    next one's first (re-evaluated only where `project` moved the state). Same method, step-size control
-    and Jacobian updates (at the start and after a rejected step). Returns (y, last substep, steps)."""
+    """Advance y' = f(t, y) over t in [0, h] by the adaptive Rosenbrock W-method (ode23s; per state tolerance
+    atol[i]; `project` maps each accepted state onto its admissible set) with a given linearization(t, y, f(t, y))
+    -> (df/dy, df/dt) (analytic, say), formed at the start and after a rejected substep, and f evaluated only where
+    the method needs it: the last stage f(t + h, y_new) of an accepted step is the
+    next one's first (re-evaluated only where `project` moved the state). Returns (y, last substep, steps)."""
     def step(t, y, dt, lin, fy):
         return rosenbrock23_fsal_step(f, t, y, dt, lin[0], lin[1], fy)
     return _controlled(step, linearization, f, y, h, atol, substep, max_steps, project,

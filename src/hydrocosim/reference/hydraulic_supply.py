@@ -1,0 +1,52 @@
+"""HydraulicSupply as a unit of the monolithic reference: the fluid stored in its line and its quadratures."""
+from ..physics import supply as sup
+from .assembly import SUPPLIES, Unit
+
+
+class SupplyUnit(Unit):
+    """HydraulicSupply: the fluid stored in its line S (physics.supply, eq. S9), its pressure p_s(S), and the
+    volumes and gauge energies of its pump, relief valve and consumers as quadratures of the same flows."""
+
+    def __init__(self, inst):
+        super().__init__(inst)
+        self.par = inst.values()
+        self.blocks = ((SUPPLIES, len(sup.STATE)),)
+
+    def placed(self):
+        i = self.offset[SUPPLIES]
+        self.state_index = {("V_stored" if name == "S" else name): i + j for j, name in enumerate(sup.STATE)}
+
+    def initial(self, signals):
+        return {SUPPLIES: [0.0] * len(sup.STATE)}
+
+    def tolerances(self, rtol):
+        """rtol x p_relief in pressure: the volumes at the line's compliance, the energies at p_relief."""
+        scale = rtol * self.par["p_relief"] * self.par["V_line"] / self.par["E"]
+        return {SUPPLIES: [scale] * 4 + [scale * self.par["p_relief"]] * 3}
+
+    def core(self, ev):
+        return {"p_s": sup.pressure_of_volume(ev.x[self.offset[SUPPLIES]], self.par)}
+
+    def load(self, ev):
+        return max([self.par["p_tank"]] + [ev.input(self, f"p_LS[{k}]") for k in range(1, self.inst.size + 1)])
+
+    def flows(self, ev):
+        """(p_s, eps, Q_pump, Q_relief, Q_consumers) at the state and the consumers' flows."""
+        p = ev.core(self)["p_s"]
+        eps, qp, qr = sup.flows(p, self.par, self.load(ev))
+        return p, eps, qp, qr, sum(ev.input(self, f"Q[{k}]") for k in range(1, self.inst.size + 1))
+
+    def rates(self, ev):
+        p, _, qp, qr, qc = self.flows(ev)
+        dp = p - self.par["p_tank"]
+        return {SUPPLIES: [qp - qr - qc, qp, qr, qc, dp * qp, dp * qr, dp * qc]}
+
+    def outputs(self, ev):
+        p, eps, qp, qr, qc = self.flows(ev)
+        out = {"p_s": p, "eps": eps, "Q_pump": qp, "Q_relief": qr, "Q_consumers": qc,
+               "P_pump": (p - self.par["p_tank"]) * qp, "E_stored": sup.stored_energy(p, self.par)}
+        out.update({var: ev.x[i] for var, i in self.state_index.items()})
+        return out
+
+
+UNIT = SupplyUnit
