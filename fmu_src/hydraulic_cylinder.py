@@ -11,9 +11,9 @@ import math
 
 from hydrocosim_fmu_common import Slave
 from hydrocosim_fmu_core.models import MODELS, hydraulic_cylinder
-from hydrocosim_fmu_core.physics import chambers, fluid, rod, stiff
 from hydrocosim_fmu_core.physics import hydraulics as hyd
 from hydrocosim_fmu_core.physics import kinematics as kin
+from hydrocosim_fmu_core.physics import rod
 from hydrocosim_fmu_core.physics import supply as sup
 
 # the valve's flows and the interface Jacobian ("flow"); the supply and tank ports, read only where a supply is
@@ -39,9 +39,8 @@ class HydraulicCylinder(Slave):
     def derive(self):
         """What follows from the parameters: the geometry and which effects beyond the paper are on."""
         self.geometry = hydraulic_cylinder.geometry(self.v)
-        # general: the chambers need the general balance
-        self.rod_effects, self.general = hydraulic_cylinder.effects(self.v)
-        self.par = dict(self.v)
+        self.rod_effects = hydraulic_cylinder.effects(self.v)[0]
+        self.chambers = hydraulic_cylinder.chamber_model(self.v)  # the paper's eqs. 4-5 or the general balance
         self.kin_memo = None
         a, L, b, d, c = self.geometry
         self.arm = kin.joint_frame_arm(a, L, c)
@@ -50,7 +49,7 @@ class HydraulicCylinder(Slave):
         self.derive()
         v = self.v
         self.p1, self.p2 = float(v["p1_0"]), float(v["p2_0"])
-        self.spool = [float(v["u"]), 0.0][:chambers.spool_states(self.par)]  # spool states (opening, its rate)
+        self.spool = [float(v["u"]), 0.0][:self.chambers.n_spool]  # spool states (opening, its rate)
         self.substeps = [None, None]  # each chamber integrator's next substep
         self.last_step = 0.0
         self.predicted = None  # [vol1, vol2, q, qd] at the step end as the joint model predicted them
@@ -119,20 +118,9 @@ class HydraulicCylinder(Slave):
         s, sp, spp, k_rod, c_rod = self.at
         p1, p2, vols = v["p1"], v["p2"], (v["vol1"], v["vol2"])
         ps = self.use_supply()
-        if self.general:
-            y = [p1, p2]
-            f = chambers.flows(y, self.spool, v["u"], self.par)
-            v["Qv1"], v["Qv2"], v["u_spool"] = f["Qv1"], f["Qv2"], f["x"]
-            v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = f["Q_leak"], f["Q_relief1"], f["Q_relief2"]
-            net = chambers.net_valve_inflows(f["Qv1"], f["Qv2"], f["leak1"], f["leak2"], f["Q_relief1"],
-                                             f["Q_relief2"])
-            moduli = [fluid_modulus(p, self.par) for p in (p1, p2)]
-            conductances = chambers.net_inflow_conductances(y, self.spool, v["u"], self.par)
-        else:
-            u = v["u"]
-            q1, q2, g1, g2 = hyd.valve_interface(u, p1, p2, ps, v["p_tank"], v["mu"], v["rho"])
-            v["Qv1"], v["Qv2"], v["u_spool"], v["Q_leak"], v["Q_relief1"], v["Q_relief2"] = q1, q2, u, 0.0, 0.0, 0.0
-            net, moduli, conductances = (q1, q2), (v["E"], v["E"]), (g1, g2)
+        flows, net, conductances = self.chambers.valve(p1, p2, self.spool, v["u"])
+        v.update(flows)
+        moduli = self.chambers.moduli(p1, p2)
         # across a step each chamber is a spring E F^2 s'^2 / V relaxing through its valve (Maxwell)
         springs, damp, rate_q = hyd.relaxing_chambers(moduli, vols, (v["F1"], v["F2"]), conductances,
                                                       (net[0], -net[1]), self.last_step, sp)
@@ -147,10 +135,9 @@ class HydraulicCylinder(Slave):
         return ps if ps > 0.0 else self.v["p_supply"]
 
     def use_supply(self):
-        """The supply pressure in force, also in the general balance's mapping; returns it."""
+        """The supply pressure in force in the chambers' valve; returns it."""
         ps = self.supply_pressure()
-        if self.general:
-            self.par["p_supply"] = ps
+        self.chambers.supply(ps)
         return ps
 
     def supply_port_outputs(self, ps, conductances, moduli, vols):
@@ -158,13 +145,7 @@ class HydraulicCylinder(Slave):
         interface conductance dQ_supply/dp_s, weighted by how far each fed chamber follows p_s within a step."""
         v = self.v
         p1, p2, pt = v["p1"], v["p2"], v["p_tank"]
-        if self.general:
-            edges = chambers.edge_flow_parts(v["u_spool"], p1, p2, self.par)
-            fed1, fed2, *slopes = chambers.supply_edges(v["u_spool"], p1, p2, self.par)
-        else:
-            u = v["u"]
-            edges, fed1, fed2 = sup.paper_edge_flows(u, v["Qv1"], v["Qv2"]), u > 0.0, u < 0.0
-            slopes = (conductances[0] if fed1 else 0.0, conductances[1] if fed2 else 0.0)
+        edges, (fed1, fed2), slopes = self.chambers.supply_edges(p1, p2, v, conductances)
         (v["Q_supply"], v["Q_tank"], v["P_loss_P1"], v["P_loss_1T"], v["P_loss_P2"],
          v["P_loss_2T"]) = sup.port_outputs(*edges, p1, p2, ps, pt)
         v["p_LS"] = sup.load_pressure(fed1, fed2, p1, p2, pt)
@@ -238,7 +219,7 @@ class HydraulicCylinder(Slave):
 
     def volumes(self, s):
         """(vol1, vol2) at rod displacement s."""
-        return hydraulic_cylinder.volumes(self.v, s, self.general)
+        return self.chambers.volumes(s)
 
     def pressures(self, s):
         """(p1, p2) at rod displacement s: after a joint-model step, the fluid the model left in each
@@ -248,7 +229,7 @@ class HydraulicCylinder(Slave):
         vol1, vol2 = self.volumes(s)
         if vol1 <= 0.0 or vol2 <= 0.0:
             return self.p1, self.p2
-        e1, e2 = (fluid_modulus(p, self.par) for p in (self.p1, self.p2)) if self.general else (self.v["E"],) * 2
+        e1, e2 = self.chambers.moduli(self.p1, self.p2)
         return (self.p1 - e1 * math.log(vol1 / self.predicted[0]),
                 self.p2 - e2 * math.log(vol2 / self.predicted[1]))
 
@@ -259,26 +240,7 @@ class HydraulicCylinder(Slave):
         p2 = self.p2 if p2 is None else p2
         subs = self.substeps if subs is None else subs
         spool = self.spool if spool is None else spool
-        atol = v["tolerance"] * v["p_supply"]
-        if self.general:
-            par, u = self.par, v["u"]
-
-            def rates(t, p):
-                return chambers.chamber_rates(p, s, sd, chambers.spool_at(spool, u, t, par), u, par)
-
-            def linearization(t, p, _):
-                return chambers.chamber_linearization(p, s, sd, chambers.spool_at(spool, u, t, par), u, par)
-            p, sub, _ = stiff.integrate_stiff_fsal(rates, [p1, p2], h, [atol] * 2, linearization, subs[0],
-                                                   lambda p: chambers.project(p, par))
-            return p[0], p[1], [sub, None], chambers.spool_at(spool, u, h, par)
-        f1, f2, e, u = v["F1"], v["F2"], v["E"], v["u"]
-        vol1, vol2 = hyd.chamber_volumes(s, v["V1"], v["V2"], f1, f2)
-        src1, src2 = hyd.valve_sources(u, self.supply_pressure(), v["p_tank"])
-        k = v["mu"] * abs(u) * math.sqrt(2.0 / v["rho"])
-        # held s, s': each chamber's eq. 4-5 solved exactly over h (no substeps, no tolerance needed)
-        p1 = hyd.chamber_step_exact(p1, h, e / vol1, k, src1, -f1 * sd)
-        p2 = hyd.chamber_step_exact(p2, h, e / vol2, k, src2, f2 * sd)
-        return p1, p2, subs, spool
+        return self.chambers.step(p1, p2, h, s, sd, spool, v["u"], subs, v["tolerance"] * v["p_supply"])
 
     def generalized_force(self, p1, p2, s, sd, sp):
         """Q = (p1 F1 - p2 F2 + N_stop - N_fric) s' (eqs. 3, 6 with the rod effects)."""
@@ -326,7 +288,3 @@ class HydraulicCylinder(Slave):
         self.predicted = list(self.volumes(s)) + [q, qd]
         return p1, p2, subs, spool
 
-
-def fluid_modulus(p, par):
-    """The effective bulk modulus of a chamber at pressure p."""
-    return fluid.effective_bulk_modulus(p, par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])

@@ -13,6 +13,7 @@ from scipy.integrate import solve_ivp
 
 from hydrocosim import integrator_checks as checks
 from hydrocosim.physics import hydraulics as hy
+from hydrocosim.physics.chamber_models import PaperChambers
 
 MU, RHO = 0.7, 800.0
 P_SUPPLY, P_TANK = 1.5e6, 1e5
@@ -122,16 +123,17 @@ def test_valve_flows_mirror_symmetry():
 def test_pressure_rates_signs():
     par = SimpleNamespace(F1=3.14e-4, F2=2.34e-4, V1=8.06e-5, V2=7.28e-5, mu=MU, E=1.3e9, rho=RHO,
                           p_supply=P_SUPPLY, p_tank=P_TANK)
+    chambers = PaperChambers(vars(par))
     s, sd, p1, p2 = 0.02, 0.05, 5e5, 5e5
     # closed valve, rod extending: the piston chamber expands (pressure falls), the rod chamber
     # shrinks (pressure rises)
-    d1, d2 = hy.pressure_rates(p1, p2, s, sd, 0.0, par)
+    (d1, d2), _ = chambers.rates([p1, p2], s, sd, [], 0.0)
     assert d1 == pytest.approx(-par.E / (par.V1 + par.F1 * s) * par.F1 * sd, rel=1e-14)
     assert d2 == pytest.approx(par.E / (par.V2 - par.F2 * s) * par.F2 * sd, rel=1e-14)
     assert d1 < 0.0 < d2
     # valve open u > 0, rod at rest: chamber 1 fills, chamber 2 drains
     u = 1e-7
-    d1, d2 = hy.pressure_rates(p1, p2, s, 0.0, u, par)
+    (d1, d2), _ = chambers.rates([p1, p2], s, 0.0, [], u)
     q1 = MU * u * math.sqrt(2 * (P_SUPPLY - p1) / RHO)
     q2 = -MU * u * math.sqrt(2 * (p2 - P_TANK) / RHO)
     assert d1 == pytest.approx(par.E / (par.V1 + par.F1 * s) * q1, rel=1e-14)

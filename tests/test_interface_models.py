@@ -15,6 +15,7 @@ from hydrocosim.models.hydraulic_cylinder import variables as cylinder_variables
 from hydrocosim.physics import dynamics as dyn
 from hydrocosim.physics import hydraulics as hyd
 from hydrocosim.physics import kinematics as kin
+from hydrocosim.physics.chamber_models import PaperChambers
 from hydrocosim.scenario import load_scenario
 from mujoco_chain import SPATIAL, random_chain
 
@@ -83,7 +84,7 @@ def one_dof(p, u, inertia, y):
     q, qd, p1, p2 = y
     s, sp = kin.cylinder_kinematics(q, p["a"], p["L"], p["b"], p["d"], kin.rpy_matrix((0.0, 0.0, 0.0)))
     torque = kin.generalized_force(kin.rod_force(p1, p2, p["F1"], p["F2"]), sp)
-    dp1, dp2 = hyd.pressure_rates(p1, p2, s, sp * qd, u, p["par"])
+    (dp1, dp2), _ = p["chambers"].rates([p1, p2], s, sp * qd, [], u)
     return [qd, torque / inertia, dp1, dp2]
 
 
@@ -92,14 +93,8 @@ def test_cylinder_joint_model_matches_a_monolithic_one_dof_solve(fmu_dir, u):
     """With Minv = 1/J and qdd_free = 0 the cylinder's step is the cylinder on a free joint of inertia J:
     its pressures and its predicted joint agree with scipy's Radau on the monolithic 4-state system."""
     spec = {v.name: v.start for v in cylinder_variables()}
-
-    class Par:
-        pass
-    par = Par()
-    for name in ("F1", "F2", "V1", "V2", "mu", "E", "rho", "p_supply", "p_tank"):
-        setattr(par, name, spec[name])
     p = dict(a=(0.25, 0.0, 0.0), L=(0.0, 0.0, 0.0), b=(0.25, 0.0, 0.0), d=spec["d"], F1=spec["F1"],
-             F2=spec["F2"], par=par)
+             F2=spec["F2"], chambers=PaperChambers(spec))
     inertia, q0, qd0, p10, p20, h = 2.0, 1.3, 0.2, 6e5, 7e5, 2e-3
     y = solve_ivp(lambda t, y: one_dof(p, u, inertia, y), (0.0, h), [q0, qd0, p10, p20], method="Radau",
                   rtol=1e-12, atol=[1e-14, 1e-12, 1e-6, 1e-6]).y[:, -1]

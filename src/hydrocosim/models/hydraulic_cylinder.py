@@ -3,8 +3,7 @@ and what follows from them (geometry, which balance the chambers need, the confi
 
 Standard library only: bundled into every FMU; the FMU and the scenario loader call the same checks.
 """
-from ..physics import chambers, fluid
-from ..physics import hydraulics as hyd
+from ..physics import chamber_models, fluid
 from ..physics import kinematics as kin
 from .ports import EFFORT_SIDE, FLOW_SIDE, HYDRAULIC, ROTATIONAL, port, signal
 from .variables import NONNEGATIVE, PAPER_Q0, POSITIVE, SWITCH, Var, vector
@@ -236,9 +235,10 @@ def geometry(p):
     return vec("a"), vec("L"), vec("b"), p["d"], kin.rpy_matrix(vec("rpy"))
 
 
-def volumes(p, s, general):
-    """(vol1, vol2) at rod displacement s: eqs. 4-5's V1 + F1 s, V2 - F2 s, or with hoses and the dead volume."""
-    return chambers.volumes(s, p) if general else hyd.chamber_volumes(s, p["V1"], p["V2"], p["F1"], p["F2"])
+def chamber_model(p):
+    """The chambers of a cylinder with parameters p: the paper's eqs. 4-5, or the general balance where any effect
+    beyond the paper is on (physics.chamber_models)."""
+    return chamber_models.chamber_model(p, effects(p)[1])
 
 
 def volume_problem(vol1, vol2, s, q):
@@ -257,7 +257,7 @@ def configuration_problem(p, q, initial=False):
         s, _ = kin.cylinder_kinematics(q, a, L, b, d, c)
     except ValueError as error:
         return None, f"{error} at q = {q:.6g} rad"
-    cause = volume_problem(*volumes(p, s, effects(p)[1]), s, q)
+    cause = volume_problem(*chamber_model(p).volumes(s), s, q)
     if cause:
         return None, cause
     if initial and p["end_stops"] and not p["s_min"] <= s <= p["s_max"]:

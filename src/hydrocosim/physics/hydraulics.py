@@ -43,16 +43,6 @@ def chamber_volumes(s, v1, v2, f1, f2):
     return v1 + f1 * s, v2 - f2 * s
 
 
-def pressure_rates(p1, p2, s, sd, u, par):
-    """(dp1/dt, dp2/dt) from the flow balance with compressibility (eqs. 4, 5, the signs of docs/model.md).
-
-    par holds F1, F2, V1, V2, mu, E, rho, p_supply, p_tank (a CylinderParameters).
-    """
-    q1, q2 = valve_flows(u, p1, p2, par.p_supply, par.p_tank, par.mu, par.rho)
-    vol1, vol2 = chamber_volumes(s, par.V1, par.V2, par.F1, par.F2)
-    return par.E / vol1 * (q1 - par.F1 * sd), par.E / vol2 * (q2 + par.F2 * sd)
-
-
 def locked_stiffness(n, s_prime, s_second, p_rates):
     """dQ/dq at fixed fluid mass: (dN/ds) s'^2 + N s'' with dN/ds = -sum E F_i^2 / V_i (p_rates = E F^2/V)."""
     return -sum(p_rates) * s_prime * s_prime + n * s_second
