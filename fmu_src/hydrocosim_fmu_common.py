@@ -6,8 +6,10 @@ from the parameters), initial_state, compute_outputs (read lazily, when an input
 advance (one step); configuration_problem, if the model can be inconsistent at its start.
 """
 import copy
+import functools
 import importlib
 import math
+import operator
 import sys
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
@@ -58,33 +60,114 @@ def entry_instance(entry, kwargs):
     return instantiate(model_class(model, int(size[0]) if size else None), kwargs)
 
 
+_ENTRY_CLASSES = {}  # entry script name -> pythonfmu's class of that FMU
+
+
+def hold(namespace):
+    """One reference more to an entry script's namespace, for the one pythonfmu's findClass releases at every
+    fmi2Instantiate without having taken it (a borrowed reference decremented): without it the namespace is
+    freed under the module after a few instantiations."""
+    try:
+        import ctypes
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
+    except (ImportError, AttributeError, OSError):  # a Python without ctypes: keep it in a list instead
+        _HELD.append(namespace)
+
+
+_HELD = []
+
+
+def entry_class(entry):
+    """pythonfmu's Fmi2Slave class of the FMU whose entry script is <entry>.py, made once per process: its
+    instances are the model's (entry_instance), and its state (de)serialization never raises."""
+    if entry not in _ENTRY_CLASSES:
+        class HydrocosimFMU(Fmi2Slave):
+            do_step = None  # not abstract; __new__ returns the model's instance
+
+            def __new__(cls, **kwargs):
+                return entry_instance(entry, kwargs)
+
+            _fmu_state_to_bytes = staticmethod(state_to_bytes)
+            _fmu_state_from_bytes = staticmethod(state_from_bytes)
+        _ENTRY_CLASSES[entry] = HydrocosimFMU
+    return _ENTRY_CLASSES[entry]
+
+
+def state_to_bytes(state):
+    """fmi2SerializeFMUstate's bytes of an FMU state (pythonfmu's JSON); b"{}" for what is none."""
+    try:
+        return Fmi2Slave._fmu_state_to_bytes(state)
+    except BaseException:  # noqa: BLE001 - refused when it is restored: not an FMU state
+        return b"{}"
+
+
+def state_from_bytes(data):
+    """The FMU state of fmi2DeSerializeFMUstate's bytes; {} (refused by fmi2SetFMUstate) for bytes that are none."""
+    try:
+        return Fmi2Slave._fmu_state_from_bytes(data)
+    except BaseException:  # noqa: BLE001
+        return {}
+
+
 def _reader(kind):
-    """fmi2Get<kind>: the values of a value-reference list, their output groups brought up to date first."""
+    """fmi2Get<kind>: the values of a value-reference list, their output groups brought up to date first; in
+    error, or where an output cannot be computed, the last good values (never NaN, never an exception)."""
     def get(self, vrs):
-        found = self._checked.get((kind, False, tuple(vrs))) or self._check(vrs, kind, False)
-        if found is None:
-            return [_ZERO[kind]] * len(vrs)
-        self._bring_up_to_date(found[1])
-        if kind is Real:  # every Real value is a float (declare, setters, the models' own arithmetic)
-            return list(map(self.v.__getitem__, found[0]))
-        cast, v = _CAST[kind], self.v
-        return [cast(v[name]) for name in found[0]]
+        try:
+            found = self._checked.get((kind, False, tuple(vrs))) or self._check(vrs, kind, False)
+            if found is None:
+                return [_ZERO[kind]] * len(vrs)
+            if self.error is None:
+                self._bring_up_to_date(found[1])
+            else:
+                self.fail(self.time, f"in error since {self.error}: the values are the last good ones")
+            if kind is Real:  # every Real value is a float (declare, setters, the models' own arithmetic)
+                values = list(map(self.v.__getitem__, found[0]))
+                return values if math.isfinite(sum(values)) else self._finite(found[0], values)
+            cast, v = _CAST[kind], self.v
+            return [cast(v[name]) for name in found[0]]
+        except BaseException as error:  # noqa: BLE001 - nothing may leave an FMI entry point
+            self.outputs_failed(f"get{kind.__name__}: {_describe(error)}")
+            return self._last_values(vrs, kind)
     return get
 
 
 def _writer(kind):
     """fmi2Set<kind>: the values written; before a non-finite Real is, every output brought up to date."""
     def set_values(self, vrs, values):
-        found = self._checked.get((kind, True, tuple(vrs))) or self._check(vrs, kind, True)
-        if found is None:
-            return
-        bad = kind is Real and not math.isfinite(sum(values))  # (a sum that overflows: the scan finds none)
-        if bad:
-            self.keep_outputs()
-        self._write(found, values)
-        if bad or self.nonfinite:
-            self.scan_inputs()
+        try:
+            found = self._checked.get((kind, True, tuple(vrs))) or self._check(vrs, kind, True)
+            if found is None:
+                return
+            bad = kind is Real and not math.isfinite(sum(values))  # (a sum that overflows: the scan finds none)
+            if bad:
+                self.keep_outputs()
+            self._write(found, values)
+            if bad or self.nonfinite:
+                self.scan_inputs()
+        except BaseException as error:  # noqa: BLE001 - nothing may leave an FMI entry point
+            self.enter_error(self.time, f"set{kind.__name__}: {_describe(error)}")
     return set_values
+
+
+def _describe(error):
+    """An exception as a message: what a host's log can say of it."""
+    if isinstance(error, KeyboardInterrupt):
+        return "interrupted (KeyboardInterrupt in the FMU's code)"
+    return f"internal error: {type(error).__name__}: {error}"
+
+
+def guarded(method):
+    """An FMI entry point that no exception leaves: pythonfmu's binary ends the process on one. An exception puts
+    the instance in error, with a logged message."""
+    @functools.wraps(method)
+    def call(self, *args):
+        try:
+            return method(self, *args)
+        except BaseException as error:  # noqa: BLE001
+            self.enter_error(self.time, f"{method.__name__}: {_describe(error)}")
+            return False
+    return call
 
 
 class Slave(Fmi2Slave):
@@ -97,6 +180,10 @@ class Slave(Fmi2Slave):
     fresh = ()  # the groups computed since the inputs or the state last changed
     terminated = False
     problems = ()  # the parameters' inconsistencies, found at fmi2ExitInitializationMode
+    error = None  # since when and why the instance is in error (a refused step, outputs that cannot be computed):
+    # every doStep refused at once until fmi2Reset or fmi2SetFMUstate to a state saved before it
+    good = ()  # the outputs when they were last all good: what a read in error returns
+    TIME_TOLERANCE = (1e-6, 1e-13)  # a doStep's time point: the last one plus its step, to 1e-6 step + 1e-13 t
     # what a host runs with nothing set: the paper's example, 4 s at 1 ms
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=4.0, step_size=1e-3)
 
@@ -141,22 +228,30 @@ class Slave(Fmi2Slave):
         self.problems = [f"parameter {name} must be {allowed}" for name, allowed in self.spec.check(self.v)]
         self.initial_state()
         if self.problems:
-            self.fail(self.time, "; ".join(self.problems))
+            self.enter_error(self.time, "; ".join(self.problems))
             return
         cause = self.configuration_problem()
         if cause:
-            self.fail(self.time, f"inconsistent initial configuration: {cause}")
+            self.enter_error(self.time, f"inconsistent initial configuration: {cause}")
 
     def do_step(self, current_time, step_size):
-        refusal = self.step_refusal(step_size) or self.nonfinite_inputs() or self.advance(current_time, step_size)
+        if self.error is not None:
+            return self.fail(current_time, f"doStep refused: the instance is in error since {self.error} "
+                                           "(fmi2Reset, or fmi2SetFMUstate to a state saved before it)")
+        try:
+            refusal = (self.step_refusal(current_time, step_size) or self.nonfinite_inputs()
+                       or self.advance(current_time, step_size))
+        except BaseException as error:  # noqa: BLE001 - nothing may leave an FMI entry point
+            refusal = _describe(error)
         if refusal:
-            return self.fail(current_time, refusal)
+            return self.enter_error(current_time, refusal)
         self.time = current_time + step_size
         self.dirty = True
         return True
 
-    def step_refusal(self, step_size):
-        """Why a doStep cannot be taken now (the instance's state, its parameters, the step size), or None."""
+    def step_refusal(self, current_time, step_size):
+        """Why a doStep cannot be taken now (the instance's state, its parameters, the time point, the step size),
+        or None."""
         if not self.initialized:
             return "doStep before initialization (fmi2ExitInitializationMode has not been called)"
         if self.terminated:
@@ -165,6 +260,10 @@ class Slave(Fmi2Slave):
             return "; ".join(self.problems)
         if not (math.isfinite(step_size) and step_size > 0.0):
             return f"the communication step {step_size!r} is not a positive finite number"
+        expected, (of_step, of_time) = self.time, self.TIME_TOLERANCE
+        if not abs(current_time - expected) <= of_step * step_size + of_time * abs(expected):
+            return (f"the communication point {current_time:.15g} s is not the last one plus its step, "
+                    f"{expected:.15g} s (to {of_step:g} of the step)")
         return None
 
     def nonfinite_inputs(self):
@@ -182,6 +281,37 @@ class Slave(Fmi2Slave):
         self.log(f"{self.instance_name}: t = {time:.9g} s: {cause}", Fmi2Status.error)
         return False
 
+    def enter_error(self, time, cause):
+        """The instance in error from now on (fail, and every doStep refused until a reset or a restored state)."""
+        if self.error is None:
+            self.error = f"t = {time:.9g} s ({cause})"
+        return self.fail(time, cause)
+
+    def outputs_failed(self, cause):
+        """Outputs that cannot be computed: the last good ones back, and the instance in error."""
+        for name, value in zip(self.output_names, self.good):
+            self.v[name] = value
+        self.fresh, self.dirty = list(dict.fromkeys(self.group_of.values())), False
+        self.enter_error(self.time, f"the outputs cannot be computed: {cause}")
+
+    def _finite(self, names, values):
+        """values, read in error's way where an output among them is not finite (a non-finite input, as set,
+        stays)."""
+        bad = [n for n, x in zip(names, values) if not math.isfinite(x) and n not in self.nonfinite]
+        if not bad:
+            return values
+        self.outputs_failed(f"{', '.join(bad[:3])} not finite")
+        return [x if math.isfinite(x) else 0.0 for x in map(self.v.__getitem__, names)]
+
+    def _last_values(self, vrs, kind):
+        """The values of vrs as they stand (0 for what is not a variable of kind), finite, without raising."""
+        out = []
+        for vr in vrs:
+            var = self.vars.get(vr)
+            value = self.v.get(var.name, _ZERO[kind]) if isinstance(var, kind) else _ZERO[kind]
+            out.append(value if kind is not Real or math.isfinite(value) else 0.0)
+        return out
+
     # -- variables -------------------------------------------------------------------------------------
     def declare(self, variables):
         """Register the variables with pythonfmu; their values live in self.v by name."""
@@ -191,6 +321,10 @@ class Slave(Fmi2Slave):
         self.initialized = False
         self.written = {}  # inputs set since the last step
         self.input_names = [var.name for var in variables if var.causality == "input"]
+        self.output_names = [var.name for var in variables if var.causality == "output"]
+        self._output_values = (operator.itemgetter(*self.output_names) if len(self.output_names) > 1 else
+                               lambda v: tuple(v[n] for n in self.output_names))
+        self.good = self._output_values(self.v)
         self.scan_inputs()
         self.fixed = {var.name for var in variables if var.causality == "parameter"}
         self.group_of = {var.name: self.output_groups.get(var.name, "all") for var in variables
@@ -244,20 +378,30 @@ class Slave(Fmi2Slave):
         return tuple(float(self.v[form.format(prefix, i)]) for i in range(1, n + 1))
 
     # -- FMU state -------------------------------------------------------------------------------------
+    @guarded
     def _get_fmu_state(self):
-        """Everything a step depends on: all variable values and the state_attributes (deep copies)."""
-        return {"values": dict(self.v),
-                "state": copy.deepcopy({name: getattr(self, name) for name in self.state_attributes})}
+        """Everything a step depends on: all variable values, the error and the state_attributes (deep copies)."""
+        names = ("error", *self.state_attributes)
+        return {"values": dict(self.v), "state": copy.deepcopy({name: getattr(self, name) for name in names})}
 
+    @guarded
     def _set_fmu_state(self, state):
         """Restore a _get_fmu_state() result, also after a JSON round trip (tuples come back as lists)."""
+        if not (isinstance(state, dict) and isinstance(state.get("values"), dict) and
+                set(state["values"]) == set(self.v) and isinstance(state.get("state"), dict)):
+            return self.enter_error(self.time, "fmi2SetFMUstate: not an FMU state of this FMU; nothing restored")
         self.v = dict(state["values"])
+        self.error = None
         for name, value in copy.deepcopy(state["state"]).items():
             setattr(self, name, value)
+        self.good = self._output_values(self.v)
         self.scan_inputs()
         if self.initialized:
             self.derive()
         self.dirty = True
+
+    _fmu_state_to_bytes = staticmethod(state_to_bytes)
+    _fmu_state_from_bytes = staticmethod(state_from_bytes)
 
     # -- the FMI call sequence -------------------------------------------------------------------------
     def _in_sequence(self, call):
@@ -266,19 +410,23 @@ class Slave(Fmi2Slave):
             return True
         return self.fail(self.time, f"{call} after initialization (fmi2Reset returns to before it)")
 
+    @guarded
     def setup_experiment(self, start_time, *args):
         if self._in_sequence("fmi2SetupExperiment"):
-            self.time = start_time
+            self.time = float(start_time)
             self.dirty = True
 
+    @guarded
     def enter_initialization_mode(self):
         self._in_sequence("fmi2EnterInitializationMode")
 
+    @guarded
     def exit_initialization_mode(self):
         if self._in_sequence("fmi2ExitInitializationMode"):
             self.start()
             self.initialized = True
 
+    @guarded
     def terminate(self):
         self.terminated = True
 
@@ -315,6 +463,7 @@ class Slave(Fmi2Slave):
         if self.dirty:
             if self.nonfinite:
                 return
+            self.good = self._output_values(self.v)  # the outputs as last computed, all good
             if not self.initialized:  # initialization mode: the state follows the parameters
                 self.initial_state()
             self.snapshot()

@@ -34,6 +34,10 @@ class Single:
         out = self.slave.get_real(self.slave.vr(list(names)))
         return out[0] if len(names) == 1 else out
 
+    def get_in_error(self, *names):
+        """(status, values) of fmi2GetReal called directly: what an instance in error returns (fmpy raises)."""
+        return raw_get_real(self.slave._fmu, self.slave.vr(list(names)))
+
     def step(self, h):
         self.slave.do_step(self.time, h)
         self.time += h
@@ -64,3 +68,12 @@ q0 = [{q0}]
 qd0 = [{qd0}]
 g = [0.0, 0.0, -9.81]
 """
+
+
+def raw_get_real(fmu, vrs):
+    """fmi2GetReal of an fmpy FMU2Slave called directly: (status, values) whatever the status."""
+    import ctypes
+    n = len(vrs)
+    values = (ctypes.c_double * n)()
+    status = fmu.dll.fmi2GetReal(fmu.component, (ctypes.c_uint * n)(*vrs), ctypes.c_size_t(n), values)
+    return status, list(values)

@@ -185,20 +185,8 @@ def test_c_host_runs_the_seed_connected_in_an_empty_environment(host, units, tmp
     system of five FMU instances in the C host: the same as this project's master under the same
     semantics, and within 1e-3 rad of the monolithic reference over all 4 s at 1 ms."""
     scenario = plan_export(load_scenario(SEED), "osp").scenario
-    by_model = {inst.identifier: inst.model for inst in scenario.instances.values()}
-    lines, outputs = [], ["arm.q[1]", "arm.q[2]", "arm.q[3]", "G1.p1", "G1.p2"]
-    for inst in scenario.instances.values():
-        unit = units[by_model[inst.identifier]]
-        lines.append(f"unit {inst.name} {unit['dir']} {inst.identifier} {unit['md'].guid}")
-        for name, value in {**inst.parameters, **inst.inputs}.items():
-            kind = "seti" if inst.variables[name].type == "Integer" else "set"
-            lines.append(f"{kind} {inst.name} {unit['vr'][name]} {value!r}")
-    vr = {inst.name: units[by_model[inst.identifier]]["vr"] for inst in scenario.instances.values()}
-    lines += [f"connect {c.src[0]} {vr[c.src[0]][c.src[1]]} {c.dst[0]} {vr[c.dst[0]][c.dst[1]]}"
-              for c in scenario.connections]
-    lines += [f"out {o.split('.')[0]} {vr[o.split('.')[0]][o.split('.', 1)[1]]}" for o in outputs]
-    system = tmp_path / "seed.system"
-    system.write_text("\n".join(lines) + "\n")
+    outputs = ["arm.q[1]", "arm.q[2]", "arm.q[3]", "G1.p1", "G1.p2"]
+    system = system_file(scenario, units, outputs, tmp_path / "seed.system")
     done = subprocess.run([str(host), "--system", str(system), repr(H), "4000"], capture_output=True, text=True,
                           env=BARE, cwd=tmp_path, timeout=600)
     assert done.returncode == 0, done.stderr
@@ -211,6 +199,70 @@ def test_c_host_runs_the_seed_connected_in_an_empty_environment(host, units, tmp
     err = max(np.max(np.abs(rows[:, 1 + k] - seed_reference[f"arm.q[{k + 1}]"][1:])) for k in range(3))
     print(f"C host, seed with interface models, 4 s at 1 ms: {err:.3g} rad from the reference")
     assert err < 1e-3
+
+
+def system_file(scenario, units, outputs, path, overrides=None):
+    """fmi2_host's system file of a scenario: its units with their values (and overrides {instance: {name:
+    value}}), its connections and the outputs printed."""
+    by_model = {inst.identifier: inst.model for inst in scenario.instances.values()}
+    lines = []
+    for inst in scenario.instances.values():
+        unit = units[by_model[inst.identifier]]
+        lines.append(f"unit {inst.name} {unit['dir']} {inst.identifier} {unit['md'].guid}")
+        for name, value in {**inst.parameters, **inst.inputs, **(overrides or {}).get(inst.name, {})}.items():
+            kind = "seti" if inst.variables[name].type == "Integer" else "set"
+            lines.append(f"{kind} {inst.name} {unit['vr'][name]} {value!r}")
+    vr = {inst.name: units[by_model[inst.identifier]]["vr"] for inst in scenario.instances.values()}
+    lines += [f"connect {c.src[0]} {vr[c.src[0]][c.src[1]]} {c.dst[0]} {vr[c.dst[0]][c.dst[1]]}"
+              for c in scenario.connections]
+    lines += [f"out {o.split('.')[0]} {vr[o.split('.')[0]][o.split('.', 1)[1]]}" for o in outputs]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def ignored(stderr):
+    """(fmi2Discard, fmi2Error, fmi2Fatal) counts of fmi2_host --ignore-status's summary line."""
+    found = re.search(r"ignored: (\d+) fmi2Discard, (\d+) fmi2Error, (\d+) fmi2Fatal", stderr)
+    assert found, stderr[-2000:]
+    return tuple(int(x) for x in found.groups())
+
+
+def test_the_diverging_seed_stepped_on_to_4_s_with_every_status_ignored(host, units, tmp_path):
+    """G2 and G3 with G1's geometry: the seed leaves its physics and a cylinder refuses a step. A host that
+    ignores every status steps all five units on to 4 s and reads every output: the process lives, each
+    instance in error answers each call with fmi2Error at once, and no value read is NaN."""
+    scenario = plan_export(load_scenario(SEED), "osp").scenario
+    g1 = scenario.instances["G1"].parameters
+    geometry = {k: v for k, v in g1.items() if k.startswith(("a[", "b[", "L[")) or k == "d"}
+    outputs = ["arm.q[1]", "arm.q[2]", "arm.q[3]", "G2.p1", "G3.p2", "G2.Q"]
+    system = system_file(scenario, units, outputs, tmp_path / "diverging.system", {"G2": geometry, "G3": geometry})
+    done = subprocess.run([str(host), "--system", str(system), repr(H), "4000", "--ignore-status"],
+                          capture_output=True, text=True, env=BARE, cwd=tmp_path, timeout=600)
+    assert done.returncode == 0, f"exit status {done.returncode} (negative = signal):\n{done.stderr[-3000:]}"
+    rows = np.array(parse(done.stdout))
+    assert rows.shape == (4000, 1 + len(outputs)) and np.all(np.isfinite(rows))
+    discard, error, fatal = ignored(done.stderr)
+    assert error > 4000 and discard == 0 and fatal == 0  # in error for most of the run, never fatal
+    assert "the instance is in error since" in done.stderr and "Fatal py exception" not in done.stderr
+
+
+def calls_command(host, unit):
+    md, vr = unit["md"], unit["vr"]
+    return [str(host), str(unit["dir"]), md.coSimulation.modelIdentifier, md.guid, repr(H), "200", "--name", "broken",
+            "--set", f"{vr['V1']}=1e-06", *[x for k, v in HELD.items() for x in ("--set", f"{vr[k]}={v!r}")],
+            "--out", ",".join(str(vr[k]) for k in OUTPUTS), "--ignore-status"]
+
+
+def test_200_steps_after_the_first_error_each_refused_at_once(host, cylinder, tmp_path):
+    """Every call after the refused initialization returns fmi2Error at once (200 doStep, 600 getReal), the last
+    good values are read, and the process ends normally."""
+    done = subprocess.run(calls_command(host, cylinder), capture_output=True, text=True, env=BARE, cwd=tmp_path,
+                          timeout=600)
+    assert done.returncode == 0, f"exit status {done.returncode} (negative = signal):\n{done.stderr[-3000:]}"
+    rows = np.array(parse(done.stdout))
+    assert rows.shape == (200, 1 + len(OUTPUTS)) and np.all(np.isfinite(rows))
+    assert ignored(done.stderr) == (0, 1 + 200 + 200 * len(OUTPUTS), 0)
+    assert done.stderr.count("doStep refused: the instance is in error since t = 0 s") == 200
 
 
 def test_c_host_reports_an_inconsistent_start(host, cylinder, tmp_path):
@@ -308,3 +360,16 @@ def test_no_invalid_access_under_valgrind_through_exit(host, units, tmp_path):
         assert done.returncode == 0, (model, done.stderr, report[-3000:])
         assert "ERROR SUMMARY: 0 errors" in report, (model, report[-3000:])
         assert re.search(r"definitely lost: 0 bytes", report) or "All heap blocks were freed" in report, model
+
+
+@pytest.mark.skipif(VALGRIND is None, reason="valgrind is not installed (apt-get install valgrind)")
+def test_calls_after_the_first_error_under_valgrind(host, cylinder, tmp_path):
+    """The 200 refused steps and their reads, terminate and free after fmi2Error, and the exit: 0 valgrind errors."""
+    log = tmp_path / "after_error.valgrind"
+    done = subprocess.run([VALGRIND, "--error-exitcode=99", "--leak-check=full", f"--log-file={log}",
+                           *calls_command(host, cylinder)], capture_output=True, text=True, env=BARE, cwd=tmp_path,
+                          timeout=900)
+    report = log.read_text()
+    assert done.returncode == 0, (done.stderr[-2000:], report[-3000:])
+    assert "ERROR SUMMARY: 0 errors" in report, report[-3000:]
+    assert ignored(done.stderr)[1] == 1 + 200 + 200 * len(OUTPUTS)

@@ -4,6 +4,7 @@ become NaN; fmi2Reset returns an instance to its initial state; 1000 lifecycles 
 leak; instances of one FMU are independent, each with its own logger."""
 import math
 import subprocess
+import sys
 import zipfile
 
 import fmpy
@@ -18,6 +19,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 
+from fmu_helpers import raw_get_real
 from hydrocosim.build import STATUS_LAYER, build_fmu, c_compiler, fmu_source_dir
 
 
@@ -170,13 +172,30 @@ def test_errors_reach_the_host_with_logging_off_and_other_messages_do_not(cylind
 
 @pytest.mark.parametrize("step", [0.0, -1e-3, float("nan"), float("inf")])
 def test_a_step_that_is_not_positive_and_finite_is_refused(cylinder, step):
+    """Refused, and the instance stays in error (every later doStep refused at once) until it is set back to a
+    state saved before the error."""
     fmu = cylinder.initialized(values=HELD)
     before = fmu.getReal([cylinder.vr["p1"]])
+    saved = fmu.getFMUstate()
     refused(lambda: fmu.doStep(0.0, step))
     assert "communication step" in cylinder.text()
-    assert fmu.getReal([cylinder.vr["p1"]]) == before  # nothing changed
-    fmu.doStep(0.0, 1e-3)  # and the instance goes on
+    assert raw_get_real(fmu, [cylinder.vr["p1"]]) == (3 if LAYER else 0, before)  # nothing changed
+    refused(lambda: fmu.doStep(0.0, 1e-3))  # sticky
+    assert "the instance is in error since t = 0 s (the communication step" in cylinder.text()
+    fmu.setFMUstate(saved)
+    fmu.doStep(0.0, 1e-3)  # restored: the instance goes on
     fmu.terminate()
+    fmu.freeInstance()
+
+
+@pytest.mark.parametrize("point", [0.0, 1e-3 + 1e-8, -5.0, 1e9])
+def test_a_communication_point_that_is_not_the_last_plus_its_step_is_refused(cylinder, point):
+    """t = 0 twice, off by 1e-5 of a step, before the start, far ahead: refused; within round-off: taken."""
+    fmu = cylinder.initialized(values=HELD)
+    fmu.doStep(0.0, 1e-3)
+    fmu.doStep(1e-3 * (1 + 1e-15), 1e-3)  # a host's time rounded differently: taken
+    refused(lambda: fmu.doStep(point + 1e-3, 1e-3))
+    assert "is not the last one plus its step, 0.002 s" in cylinder.text()
     fmu.freeInstance()
 
 
@@ -208,19 +227,23 @@ def test_non_finite_inputs_are_refused_and_outputs_stay_finite(cylinder, name, v
     refused(lambda: fmu.doStep(1e-3, 1e-3))
     assert f"input {name} is not finite" in cylinder.text()
     outputs = [v.valueReference for v in cylinder.md.modelVariables if v.causality == "output"]
-    assert all(math.isfinite(x) for x in fmu.getReal(outputs))
+    status, values = raw_get_real(fmu, outputs)  # in error: the last good values
+    assert status == (3 if LAYER else 0) and all(math.isfinite(x) for x in values)
     fmu.freeInstance()
 
 
-def test_a_non_finite_input_among_others_is_found_and_a_finite_one_clears_it(arm):
+def test_a_non_finite_input_among_others_is_found_and_a_restored_state_clears_it(arm):
     fmu = arm.initialized()
+    saved = fmu.getFMUstate()
     torques = [arm.vr[f"Q[{k}]"] for k in (1, 2, 3)]
     fmu.setReal(torques, [1.0, float("inf"), -float("inf")])  # the batch's sum is nan
     refused(lambda: fmu.doStep(0.0, 1e-3))
     assert "input Q[2], Q[3] is not finite" in arm.text()
-    fmu.setReal(torques[1:2], [0.0])
+    fmu.setFMUstate(saved)
+    fmu.setReal(torques, [1.0, 0.0, -float("inf")])
     refused(lambda: fmu.doStep(0.0, 1e-3))
     assert "input Q[3] is not finite" in arm.text()
+    fmu.setFMUstate(saved)
     fmu.setReal(torques, [1e308, 1e308, 0.0])  # finite values whose sum overflows: not refused for it
     fmu.setReal(torques, [0.0, 0.0, 0.0])
     fmu.doStep(0.0, 1e-3)  # fmi2OK (fmpy raises otherwise)
@@ -302,11 +325,18 @@ def growth_over_cycles(cycle, n=1000, warm_up=50):
 
 def test_a_thousand_lifecycles_do_not_leak(cylinder):
     """instantiate, initialize, step, reset, initialize, step, terminate, free: 1000 times in this
-    process, a new fmpy FMU2Slave each time, under 10 MB of growth. (pythonfmu runs the FMU's entry
-    script anew at each fmi2Instantiate and keeps what it defines: the entry is a few lines, so that is
-    about 5 kB an instance instead of the model's 44 kB.)"""
+    process, a new fmpy FMU2Slave each time, under 2 MB of growth. pythonfmu runs the FMU's entry script
+    anew at each fmi2Instantiate; the entry takes its class from a cache of the process (entry_class), so
+    the code is loaded once. What grows (0.84-1.44 MB when measured; 4.6 MB when each instance kept a class)
+    is pythonfmu's own C++ (the class lookup's strings), outside the FMU's code."""
+    def classes():  # pythonfmu runs the FMU's Python in this interpreter
+        return {k: id(v) for k, v in sys.modules["hydrocosim_fmu_common"]._ENTRY_CLASSES.items()}
+    first = None
+
     def cycle(i):
+        nonlocal first
         fmu = cylinder.new(f"cycle{i}", keep=False)
+        first = first or classes()
         initialized_and_stepped(cylinder, fmu)
         fmu.reset()
         initialized_and_stepped(cylinder, fmu)
@@ -314,7 +344,8 @@ def test_a_thousand_lifecycles_do_not_leak(cylinder):
         fmu.freeInstance()
     growth = growth_over_cycles(cycle)
     print(f"RSS growth over 1000 full lifecycles: {growth:.2f} MB")
-    assert growth < 10.0
+    assert growth < 2.5
+    assert classes() == first  # not one more class over the 1049 instances after the first
 
 
 def test_a_thousand_lifecycles_through_reset_do_not_leak(cylinder):

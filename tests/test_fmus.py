@@ -147,7 +147,8 @@ def test_cylinder_refuses_a_step_it_cannot_complete(fmu_dir):
         assert info.value.status == 3
         message = cyl.slave.last_error()
         assert "G9" in message and "t = 0" in message and "volume" in message and "q = 0.4 rad" in message
-        assert cyl.get("p1") == p_before and math.isfinite(cyl.get("Q"))
+        status, (p1, q) = cyl.get_in_error("p1", "Q")  # in error: the last good values, with fmi2Error
+        assert status == 3 and p1 == p_before and math.isfinite(q)
 
 
 def test_inconsistent_initial_configuration_is_refused_at_initialization(fmu_dir):
@@ -175,7 +176,8 @@ def test_inconsistent_initial_configuration_is_refused_at_initialization(fmu_dir
         with pytest.raises(FMICallException):
             cyl.step(1e-3)
         assert "qd" in cyl.slave.last_error() and "not finite" in cyl.slave.last_error()
-        assert all(math.isfinite(x) for x in cyl.get("p1", "p2"))
+        status, values = cyl.get_in_error("p1", "p2")
+        assert status == 3 and all(math.isfinite(x) for x in values)
 
 
 def test_mechanism_fmu_matches_scipy_on_the_core(fmu_dir):

@@ -3,9 +3,9 @@
  *
  * One FMU:
  *   fmi2_host FMU_DIR MODEL_IDENTIFIER GUID STEP N_STEPS
- *             [--name INSTANCE] [--set VR=VALUE]... [--seti VR=VALUE]... [--out VR[,VR]...]
+ *             [--name INSTANCE] [--set VR=VALUE]... [--seti VR=VALUE]... [--out VR[,VR]...] [--ignore-status]
  * A connected system, described in a text file:
- *   fmi2_host --system FILE STEP N_STEPS
+ *   fmi2_host --system FILE STEP N_STEPS [--ignore-status]
  *
  * Each FMU is unzipped; the host loads <FMU_DIR>/binaries/<platform>/<MODEL_IDENTIFIER>.so,
  * instantiates a co-simulation slave, sets values in initialization mode, takes N_STEPS fixed steps
@@ -28,6 +28,10 @@
  * fmi2Warning, or an fmi2Instantiate that returns NULL, ends the run: the host prints the call, its
  * status and the last message the FMU logged with a status above fmi2OK, frees every instance as far
  * as the FMI 2.0 state machine allows, and exits.
+ *
+ * With --ignore-status the host behaves as hosts that ignore statuses do: every call is made to the end
+ * whatever the FMUs return (terminate and free included), and a summary line on stderr counts the calls
+ * that returned each status above fmi2Warning ("fmi2_host: ignored: N fmi2Error, M fmi2Fatal, first ...").
  *
  * Exit status: 0 success, 1 bad command line or an FMU could not be loaded, 2 an FMI call failed.
  *
@@ -151,6 +155,13 @@ typedef struct {
 
 static System sys_;
 
+/* --ignore-status: the calls that failed, by status, and the first of them */
+static struct {
+    int on;
+    long count[6];
+    char first[512];
+} ignored;
+
 static void usage(const char *problem)
 {
     if (problem != NULL) {
@@ -158,8 +169,9 @@ static void usage(const char *problem)
     }
     fprintf(stderr,
             "usage: fmi2_host FMU_DIR MODEL_IDENTIFIER GUID STEP N_STEPS\n"
-            "                 [--name INSTANCE] [--set VR=VALUE]... [--seti VR=VALUE]... [--out VR[,VR]...]\n"
-            "       fmi2_host --system FILE STEP N_STEPS\n");
+            "                 [--name INSTANCE] [--set VR=VALUE]... [--seti VR=VALUE]... [--out VR[,VR]...]"
+            " [--ignore-status]\n"
+            "       fmi2_host --system FILE STEP N_STEPS [--ignore-status]\n");
     exit(EXIT_USAGE);
 }
 
@@ -282,12 +294,17 @@ static void load(Unit *unit)
 static void teardown(System *s, int failed, fmi2Status status)
 {
     int i;
+    if (ignored.on) {
+        fprintf(stderr, "fmi2_host: ignored: %ld fmi2Discard, %ld fmi2Error, %ld fmi2Fatal, first %s\n",
+                ignored.count[fmi2Discard], ignored.count[fmi2Error], ignored.count[fmi2Fatal],
+                ignored.first[0] ? ignored.first : "none");
+    }
     for (i = 0; i < s->n_units; ++i) {
         Unit *unit = &s->units[i];
-        if (unit->component != NULL && !(failed == i && status == fmi2Fatal)) {
+        if (unit->component != NULL && (ignored.on || !(failed == i && status == fmi2Fatal))) {
             /* After fmi2Error only fmi2FreeInstance (or fmi2Reset) is allowed; after fmi2Fatal nothing;
              * fmi2Terminate only once initialized. */
-            if (s->initialized && failed != i) {
+            if (s->initialized && (ignored.on || failed != i)) {
                 fmi2Status t = unit->terminate(unit->component);
                 if (t != fmi2OK && failed < 0) {
                     fprintf(stderr, "fmi2_host: fmi2Terminate of %s returned %s\n", unit->name, status_name(t));
@@ -311,6 +328,13 @@ static void teardown(System *s, int failed, fmi2Status status)
 static void check(System *s, int unit, const char *call, fmi2Status status, double time)
 {
     if (status == fmi2OK) {
+        return;
+    }
+    if (ignored.on && status != fmi2Warning) {
+        ignored.count[(status >= fmi2OK && status <= fmi2Pending) ? status : 0]++;
+        if (ignored.first[0] == '\0') {
+            snprintf(ignored.first, sizeof ignored.first, "%s of %s at t = %.17g", call, s->units[unit].name, time);
+        }
         return;
     }
     if (status == fmi2Warning) {
@@ -455,8 +479,10 @@ int main(int argc, char **argv)
     char *end;
 
     if (argc >= 2 && strcmp(argv[1], "--system") == 0) {
-        if (argc != 5) {
-            usage("--system takes FILE STEP N_STEPS");
+        if (argc == 6 && strcmp(argv[5], "--ignore-status") == 0) {
+            ignored.on = 1;
+        } else if (argc != 5) {
+            usage("--system takes FILE STEP N_STEPS [--ignore-status]");
         }
         read_system(s, argv[2]);
         step = parse_double(argv[3], "STEP");
@@ -491,6 +517,8 @@ int main(int argc, char **argv)
     for (a = first_option; a < argc; ++a) {
         if (strcmp(argv[a], "--name") == 0 && a + 1 < argc) {
             ++a;
+        } else if (strcmp(argv[a], "--ignore-status") == 0) {
+            ignored.on = 1;
         } else if ((strcmp(argv[a], "--set") == 0 || strcmp(argv[a], "--seti") == 0) && a + 1 < argc) {
             int integer = argv[a][5] == 'i';
             const char *text = argv[++a];
