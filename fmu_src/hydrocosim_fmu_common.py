@@ -193,6 +193,10 @@ class Slave(Fmi2Slave):
         size = getattr(self, self.spec.size_attribute) if self.spec.size_attribute else None
         self.declare(self.spec.variables(size))
         self.time = 0.0
+        fallback = getattr(sys.modules.get("hydrocosim_fmu_core"), "fallback", None)
+        if fallback:  # a compiled build whose compiled physics did not import: said once, by every instance
+            self.log(f"{self.instance_name}: the compiled physics modules did not import ({fallback}): running the "
+                     "pure Python ones", Fmi2Status.warning)
 
     # -- the hooks of a model ------------------------------------------------------------------------
     def derive(self):

@@ -53,7 +53,8 @@ def test_build_prints_fmu_paths(tmp_path, capsys):
 
 
 def test_failing_run_keeps_partial_results_marked_incomplete(tmp_path, fmu_dir):
-    """G1 with a small rod chamber runs into its end: exit 1, results only as results.partial.csv."""
+    """G1 with a small rod chamber runs into its end: exit 1, results only as results.partial.csv (issue 22: the
+    earlier results.csv stays as it was)."""
     text = SEED.read_text().replace("V2 = 7.28e-5", "V2 = 8.0e-6", 1)
     path = tmp_path / "end.toml"
     path.write_text(text)
@@ -64,7 +65,7 @@ def test_failing_run_keeps_partial_results_marked_incomplete(tmp_path, fmu_dir):
                            "--no-progress", "--no-plots", "--fmu-dir", str(fmu_dir)], capture_output=True, text=True)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert "G1: t = 1.8" in proc.stderr and "chamber volume is not positive" in proc.stderr
-    assert not (out / "results.csv").exists()
+    assert (out / "results.csv").read_text() == "stale"  # an earlier run's, replaced only by a complete run
     partial = read_csv(out / "results.partial.csv")
     assert not partial.complete and 1.0 < partial.time[-1] < 4.0
     assert np.all(np.isfinite(partial.values))

@@ -11,7 +11,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from fmu_helpers import Single, one_link_arm
+from fmu_helpers import Single, one_link_arm, raw_get_real
 from hydrocosim.build import build_fmu, c_compiler
 from hydrocosim.cli import main
 from hydrocosim.fmi2 import FmuArchive, FmuInstance
@@ -170,7 +170,8 @@ def test_trajectory_fmu_refuses_decreasing_times_with_a_logged_error(fmu_dir):
         traj.exit_initialization()
     message = traj.last_error()
     assert "traj7" in message and "table_t[3]" in message and "increasing" in message
-    assert math.isfinite(traj.get_real(traj.vr(["q_ref[1]"]))[0])
+    status, values = raw_get_real(traj._fmu, traj.vr(["q_ref[1]"]))  # in error: the last good values
+    assert math.isfinite(values[0]) and status == (3 if c_compiler() else 0)
     with pytest.raises(FMICallException):
         traj.do_step(0.0, 0.1)
     traj.free()

@@ -26,6 +26,8 @@ def test_every_command_of_the_exports_page_runs(tmp_path, seed_reference):
     for lang, code in found:
         if lang == "sh" and "valgrind" in code and shutil.which("valgrind") is None:
             continue
+        if lang == "sh" and "--parameterSet" in code:
+            continue  # tests/test_ecos.py runs it and checks it against the reference: the seed's 4 s in ecos once
         cmd = ["bash", "-e", "-o", "pipefail", "-c", code] if lang == "sh" else [sys.executable, "-c", code]
         done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
         assert done.returncode == 0, f"{lang} block failed:\n{code}\n{done.stdout[-2000:]}{done.stderr[-2000:]}"

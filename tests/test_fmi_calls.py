@@ -313,21 +313,27 @@ def initialized_and_stepped(raw, fmu):
     assert math.isfinite(fmu.getReal([raw.vr["p1"]])[0])
 
 
-def growth_over_cycles(cycle, n=1000, warm_up=50):
-    """RSS growth in MB over n calls of cycle(i), after warm_up calls (caches, the interpreter's arenas)."""
+def growth_over_cycles(cycle, n=1000, warm_up=50, batches=4):
+    """RSS growth in MB per n calls of cycle(i), after warm_up calls (caches, the interpreter's arenas): the
+    least of batches equal batches of n calls in all, scaled to n. A leak grows every batch alike; what the
+    allocator takes in a jump once (arenas, fragmentation from other tests of the process) grows one."""
     for i in range(warm_up):
         cycle(i)
-    before = rss_mb()
-    for i in range(n):
-        cycle(i)
-    return rss_mb() - before
+    growth, k = [], warm_up
+    for _ in range(batches):
+        before = rss_mb()
+        for _ in range(n // batches):
+            cycle(k)
+            k += 1
+        growth.append(rss_mb() - before)
+    return min(growth) * batches
 
 
 def test_a_thousand_lifecycles_do_not_leak(cylinder):
     """instantiate, initialize, step, reset, initialize, step, terminate, free: 1000 times in this
     process, a new fmpy FMU2Slave each time, under 2 MB of growth. pythonfmu runs the FMU's entry script
     anew at each fmi2Instantiate; the entry takes its class from a cache of the process (entry_class), so
-    the code is loaded once. What grows (0.84-1.44 MB when measured; 4.6 MB when each instance kept a class)
+    the code is loaded once. What grows (0.5-1.4 MB when measured; 4.6 MB when each instance kept a class)
     is pythonfmu's own C++ (the class lookup's strings), outside the FMU's code."""
     def classes():  # pythonfmu runs the FMU's Python in this interpreter
         return {k: id(v) for k, v in sys.modules["hydrocosim_fmu_common"]._ENTRY_CLASSES.items()}
@@ -345,7 +351,7 @@ def test_a_thousand_lifecycles_do_not_leak(cylinder):
     growth = growth_over_cycles(cycle)
     print(f"RSS growth over 1000 full lifecycles: {growth:.2f} MB")
     assert growth < 2.5
-    assert classes() == first  # not one more class over the 1049 instances after the first
+    assert classes() == first  # not one more class over the instances after the first
 
 
 def test_a_thousand_lifecycles_through_reset_do_not_leak(cylinder):

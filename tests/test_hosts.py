@@ -80,6 +80,30 @@ def libcosim():
     return CosimExecution
 
 
+def connected_pairs(folder):
+    """{(output, input)} of an OSP export's connections, '<simulator>.<variable>' each: a VariableConnection's two
+    variables, a VariableGroupConnection's pairs as the OSP-IS files beside the FMUs resolve its groups."""
+    from hydrocosim.osp_model_description import fmu_description, group_variables
+    root = ElementTree.parse(folder / "OspSystemStructure.xml").getroot()
+    fmus = {s.get("name"): folder / s.get("source") for s in root.iter(f"{OSP}Simulator")}
+    described = {}
+    for name, fmu in fmus.items():
+        model, variables, _ = fmu_description(fmu)
+        osp = folder / f"{model}_OspModelDescription.xml"
+        described[name] = ({v: c for v, (c, _) in variables.items()}, group_variables(osp) if osp.is_file() else {})
+    ends = [[(v.get("simulator"), v.get("name"))] for c in root.iter(f"{OSP}VariableConnection") for v in c]
+    for c in root.iter(f"{OSP}VariableGroupConnection"):
+        ends += [[(g.get("simulator"), x) for x in described[g.get("simulator")][1][g.get("name")]] for g in c]
+    out = set()
+    for a, b in zip(ends[::2], ends[1::2]):
+        assert len(a) == len(b), (a, b)
+        for x, y in zip(a, b):
+            pair = (x, y) if described[x[0]][0][x[1]] == "output" else (y, x)
+            assert described[pair[0][0]][0][pair[0][1]] == "output" != described[pair[1][0]][0][pair[1][1]], pair
+            out.add(tuple(f"{s}.{v}" for s, v in pair))
+    return out
+
+
 def export(capsys, *args):
     """hydrocosim export ... with no flag but --out (and the test's --fmu-dir): exit 0, the one-line note."""
     assert main(["export", *map(str, args)]) == 0
@@ -93,15 +117,19 @@ def test_default_export_says_what_the_host_does_and_connects_interface_models(tm
     assert note.startswith("osp: libcosim steps every unit at a fixed 0.001 s with inputs held")
     assert "not exported: algorithm 'gauss-seidel', extrapolation 2, propagation 'feedthrough'" in note
     assert "interface models connected across 3 cylinder-joint bond(s) (15 connections" in note
-    root = ElementTree.parse(tmp_path / "osp" / "OspSystemStructure.xml").getroot()
-    pairs = {tuple(f"{v.get('simulator')}.{v.get('name')}" for v in c) for c in root.iter(f"{OSP}VariableConnection")}
+    pairs = connected_pairs(tmp_path / "osp")
     assert len(pairs) == 12 + 15
     for j in (1, 2, 3):
         assert {(f"G{j}.dQ_dq", f"arm.K[{j}]"), (f"G{j}.dQ_dqd", f"arm.D[{j}]"), (f"G{j}.dQ_dt", f"arm.dQdt[{j}]"),
                 (f"arm.Minv[{j}]", f"G{j}.Minv"), (f"arm.qdd_free[{j}]", f"G{j}.qdd_free")} <= pairs
+    # the bonds by their ports' variable groups by default, variable by variable on request: the same pairs
+    assert (tmp_path / "osp" / "OspSystemStructure.xml").read_text().count("<VariableGroupConnection>") == 3
+    export(capsys, "osp", SEED, "--out", tmp_path / "each", "--fmu-dir", fmu_dir, "--variable-connections")
+    assert (tmp_path / "each" / "OspSystemStructure.xml").read_text().count("<VariableConnection>") == 12 + 15
+    assert connected_pairs(tmp_path / "each") == pairs
     note = export(capsys, "osp", SEED, "--out", tmp_path / "plain", "--fmu-dir", fmu_dir, "--no-interface-models")
     assert "no interface models" in note and "docs/exports.md" in note
-    assert (tmp_path / "plain" / "OspSystemStructure.xml").read_text().count("<VariableConnection>") == 12
+    assert len(connected_pairs(tmp_path / "plain")) == 12
     # a scenario that connects them itself gets nothing added
     note = export(capsys, "container", IMPEDANCE, "--out", tmp_path / "x.fmu", "--fmu-dir", fmu_dir)
     assert "interface models connected" not in note and "not exported" not in note
@@ -110,8 +138,10 @@ def test_default_export_says_what_the_host_does_and_connects_interface_models(tm
 def test_osp_export_runs_in_libcosim_as_the_master(tmp_path, fmu_dir, after_step, libcosim, keep_sys_path, capsys):
     out = tmp_path / "osp"
     export(capsys, "osp", SEED, "--out", out, *FLAGS, "--fmu-dir", fmu_dir)
-    assert sorted(p.name for p in out.iterdir()) == ["HydraulicCylinder.fmu", "Mechanism3.fmu",
-                                                     "OspSystemStructure.xml", "ValveProgram3.fmu"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "HydraulicCylinder.fmu", "HydraulicCylinder_OspModelDescription.xml", "Mechanism3.fmu",
+        "Mechanism3_OspModelDescription.xml", "OspSystemStructure.xml", "ValveProgram3.fmu",
+        "ValveProgram3_OspModelDescription.xml"]
     got = run_libcosim(libcosim.from_osp_config_file(str(out / "OspSystemStructure.xml")), STATES + ["G1.Q"], 1000)
     for name in STATES + ["G1.Q"]:
         assert relative(got[name], after_step[name][1:]) < AGREE, name

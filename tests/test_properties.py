@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from fmu_helpers import Single  # noqa: E402
-from hydrocosim.build import build_fmu  # noqa: E402
+from hydrocosim.build import build_fmu, c_compiler  # noqa: E402
 from hydrocosim.physics import dynamics as dyn  # noqa: E402
 from hydrocosim.physics import hydraulics as hyd  # noqa: E402
 from hydrocosim.physics import kinematics as kin  # noqa: E402
@@ -97,7 +97,10 @@ def test_random_inputs_give_finite_outputs_or_a_refused_step(cylinder, q, qd, u,
         cyl.set({"q": q, "qd": qd, "u": u})
         try:
             cyl.step(h)
+            refused = False
         except Exception as error:  # a refused step: fmpy raises on fmi2Discard / fmi2Error
             assert "status" in str(error).lower() or "discard" in str(error).lower()
-        values = cyl.get(*names)
+            refused = True
+        status, values = cyl.get_in_error(*names)  # in error: the last good values, with fmi2Error
+        assert status == (3 if refused and c_compiler() else 0), status
         assert all(math.isfinite(v) for v in values), dict(zip(names, values))

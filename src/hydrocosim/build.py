@@ -39,11 +39,13 @@ def fmu_source_dir():
     raise InputError("FMU sources (fmu_src/) not found: install hydrocosim from its source tree")
 
 
-def _stage(model, size, stage):
+def _stage(model, size, stage, compiled=None):
     """Copy what the FMU needs into stage, files as they are: the core package (hydrocosim.physics and .models
-    under hydrocosim_fmu_core, with fmu_src/core_package.py as its __init__), the Slave template, the model's
-    FMU class (as hydrocosim_fmu_<its file>), pythonfmu's entry script (fmu_src/entry.py, the same in every FMU)
-    and the one data file it reads, its model and size. Returns (entry script path, project file paths)."""
+    under hydrocosim_fmu_core, with fmu_src/core_package.py as its __init__; with compiled, the folder of the
+    compiled physics modules, their extension modules in hydrocosim_fmu_core/_compiled/), the Slave template,
+    the model's FMU class (as hydrocosim_fmu_<its file>), pythonfmu's entry script (fmu_src/entry.py, the same
+    in every FMU) and the one data file it reads, its model and size. Returns (entry script path, project file
+    paths)."""
     src = fmu_source_dir()
     spec = MODELS[model]
     pkg = stage / CORE_PACKAGE
@@ -52,6 +54,13 @@ def _stage(model, size, stage):
         for f in sorted((PACKAGE_DIR / sub).glob("*.py")):
             shutil.copy2(f, pkg / sub)
     shutil.copy2(src / "core_package.py", pkg / "__init__.py")
+    if compiled is not None:
+        (pkg / COMPILED).mkdir()
+        sums = []
+        for f in sorted(compiled.glob(f"*{_extension_suffix()}")):
+            shutil.copy2(f, pkg / COMPILED)
+            sums.append(f"{hashlib.sha256(f.read_bytes()).hexdigest()}  {f.name}\n")
+        (pkg / COMPILED / "SHA256SUMS").write_text("".join(sums))  # a damaged copy is not loaded (core_package)
     shutil.copy2(src / f"{COMMON}.py", stage)
     module = stage / f"hydrocosim_fmu_{Path(spec.script).stem}.py"
     shutil.copy2(src / spec.script, module)
@@ -62,6 +71,142 @@ def _stage(model, size, stage):
     record.write_text(f"{model}{'' if size is None else f' {size}'}\n")
     (stage / RUNTIME_FILE).write_text(python_runtime_record()[0])
     return script, [pkg, stage / f"{COMMON}.py", module, record, stage / RUNTIME_FILE]
+
+
+# ---------------------------------------------------------------- the compiled build of the physics core
+# The physics modules with a Cython .pxd beside them (their C-double declarations) are compiled, from the
+# unchanged .py, into extension modules that travel in hydrocosim_fmu_core/_compiled/; the FMU loads them in
+# place of the .py (fmu_src/core_package.py) and falls back to the .py, saying so, where they do not load.
+COMPILED = "_compiled"
+PURE_ENV = "HYDROCOSIM_PURE"  # set (not 0): every build is pure, as with `hydrocosim build --pure`
+# IEEE double semantics as in Python: no contraction into fused multiply-adds, no fast math; Python's
+# division (ZeroDivisionError, the sign of % and //) and indexing
+CORE_CFLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-fwrapv", "-fno-strict-aliasing", "-fPIC", "-shared",
+               "-s")
+CYTHON_DIRECTIVES = "language_level=3,cdivision=False,boundscheck=True,wraparound=True,infer_types=False"
+PURE_HINT = f"`hydrocosim build --pure` or {PURE_ENV}=1 builds without trying"
+
+
+COMPILED_LINKS = 6  # the unrolled planar recursions compiled: 1 to this many links (beyond, the generated Python)
+
+
+def compiled_modules():
+    """The physics modules the compiled build compiles: those with a .pxd beside them, and the generated one of
+    unrolled_sources."""
+    from .physics.unrolled import COMPILED as unrolled
+    return sorted(p.stem for p in (PACKAGE_DIR / "physics").glob("*.pxd")) + [unrolled]
+
+
+def unrolled_sources():
+    """(.py, .pxd) of the compiled build's module of physics.unrolled's recursions, planar_mass_and_bias_<n> for
+    n = 1 to COMPILED_LINKS: unrolled.planar_source as it is, with math.cos and math.sin called as such (C's, by
+    the .pxd's cimport) and every local a C double."""
+    import ast
+    import re
+
+    from .physics.unrolled import planar_source
+    py, pxd = ["import math\n"], ["cimport cython\nfrom libc cimport math\n"]
+    for n in range(1, COMPILED_LINKS + 1):
+        source = planar_source(n).replace("    cos, sin = math.cos, math.sin\n", "")
+        source = re.sub(r"\b(cos|sin)\(", r"math.\1(", source).replace(
+            "def planar_mass_and_bias(", f"def planar_mass_and_bias_{n}(", 1)
+        local = sorted({node.id for node in ast.walk(ast.parse(source))
+                        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store)})
+        py.append(f"\n\n{source}")
+        pxd.append(f"@cython.locals({', '.join(f'{name}=cython.double' for name in local)})\n"
+                   f"cpdef tuple planar_mass_and_bias_{n}(chain, q, qd, gravity)\n")
+    return "".join(py), "".join(pxd)
+
+
+def _core_sources(name):
+    """(.py, .pxd) text of a compiled module."""
+    from .physics.unrolled import COMPILED as unrolled
+    if name == unrolled:
+        return unrolled_sources()
+    return tuple((PACKAGE_DIR / "physics" / f"{name}{suffix}").read_text() for suffix in (".py", ".pxd"))
+
+
+def _extension_suffix():
+    return sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+
+
+def core_build(pure=None):
+    """The key of the core an FMU gets: None for the pure build (pure, $HYDROCOSIM_PURE, or no C compiler or Cython,
+    with a note), else what its compiled modules depend on (sources, Cython, compiler, flags, Python)."""
+    if pure is None:
+        pure = os.environ.get(PURE_ENV, "0") not in ("", "0")
+    if pure:
+        return None
+    import importlib.util
+    compiler = c_compiler()
+    missing = "C compiler (CC, cc or gcc)" if compiler is None else \
+        "Cython" if importlib.util.find_spec("Cython") is None else None
+    if missing:
+        warnings.warn(f"no {missing}: the FMUs are built with the pure Python physics core", stacklevel=2)
+        return None
+    import Cython
+    h = hashlib.sha256(f"Cython {Cython.__version__} {compiler} {CORE_CFLAGS} {CYTHON_DIRECTIVES} "
+                       f"{_extension_suffix()} {sys.version}".encode())
+    for name in compiled_modules():
+        for text in _core_sources(name):
+            h.update(text.encode())
+    return h.hexdigest()
+
+
+def _core_cache(out_dir):
+    """Where the compiled cores are kept, one folder per key, shared by every FMU folder: $HYDROCOSIM_CACHE, else
+    $XDG_CACHE_HOME/hydrocosim (~/.cache/hydrocosim), else out_dir where those cannot be written."""
+    home = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    for folder in (os.environ.get("HYDROCOSIM_CACHE"), os.path.join(home, "hydrocosim")):
+        if folder:
+            try:
+                folder = writable_folder(folder, "HYDROCOSIM_CACHE")
+            except InputError:
+                continue
+            folder.mkdir(parents=True, exist_ok=True)  # (the check leaves no folder it made)
+            return folder
+    out_dir = writable_folder(out_dir, "--fmu-dir")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return out_dir
+
+
+def compile_core(key, out_dir):
+    """The folder of the compiled physics modules of core_build's key, compiled once per key (_core_cache):
+    Cython on the staged package (the .py with its .pxd), then the C compiler with CORE_CFLAGS."""
+    cache = _core_cache(out_dir)
+    out = cache / f"compiled_core-{key[:16]}"
+    names = compiled_modules()
+    if all((out / f"{name}{_extension_suffix()}").is_file() for name in names):
+        return out
+    with tempfile.TemporaryDirectory(prefix=".compiling_core-", dir=cache) as tmp:
+        physics = Path(tmp) / CORE_PACKAGE / "physics"
+        physics.mkdir(parents=True)
+        (physics.parent / "__init__.py").write_text("")
+        (physics / "__init__.py").write_text("")
+        for name in names:
+            for suffix, text in zip((".py", ".pxd"), _core_sources(name)):
+                (physics / f"{name}{suffix}").write_text(text)
+        cython = subprocess.run([sys.executable, "-m", "cython", "-X", CYTHON_DIRECTIVES,
+                                 *(str(physics / f"{name}.py") for name in names)],
+                                capture_output=True, text=True, cwd=tmp)
+        if cython.returncode != 0:
+            raise BuildError(f"Cython failed on the physics core ({PURE_HINT}): {cython.stderr.strip()[-600:]}")
+        partial = Path(tmp) / "out"
+        partial.mkdir()
+        cmd = [*c_compiler().split(), *CORE_CFLAGS, f"-I{sysconfig.get_paths()['include']}"]
+        jobs = [(name, subprocess.Popen([*cmd, "-o", str(partial / f"{name}{_extension_suffix()}"),
+                                         str(physics / f"{name}.c")], stderr=subprocess.PIPE, text=True))
+                for name in names]
+        for name, job in jobs:
+            said = job.communicate()[1]
+            if job.returncode != 0:
+                raise BuildError(f"compiling the physics module {name} failed ({PURE_HINT}): {said.strip()[-600:]}")
+        try:
+            partial.rename(out)  # at once: another process compiling the same key may have been first
+        except OSError:
+            if not out.is_dir():
+                raise
+    return out
 
 
 STATUS_LAYER = ("fmi2_functions.c", "python_runtime.c", "python_runtime.h")
@@ -143,12 +288,15 @@ def _insert_status_layer(fmu, identifier, layer):
                 new.writestr(f"{LINUX_BINARIES}/{identifier}_pythonfmu.so", data)
                 new.write(layer, binary)
             else:
+                if f"/{COMPILED}/" in info.filename:  # pythonfmu stores resources uncompressed
+                    info.compress_type = zipfile.ZIP_DEFLATED
                 new.writestr(info, data)
     rewritten.replace(fmu)
 
 
-def _digest(stage, model, size):
+def _digest(stage, model, size, core=None):
     h = hashlib.sha256(f"{model}:{size}:pythonfmu {pythonfmu.__version__}".encode())
+    h.update(f"core: {core or 'pure'}".encode())  # core_build's key: a pure and a compiled build differ
     h.update(_layer_key().encode())
     for f in sorted(p for p in stage.rglob("*") if p.suffix in (".py", ".txt") and "__pycache__" not in p.parts):
         h.update(str(f.relative_to(stage)).encode())
@@ -174,8 +322,9 @@ def writable_folder(folder, option):
     return folder
 
 
-def build_fmu(model, size=None, out_dir=DEFAULT_FMU_DIR, force=False):
-    """Build (or reuse, when up to date) the FMU of model with its build-time size; returns its path."""
+def build_fmu(model, size=None, out_dir=DEFAULT_FMU_DIR, force=False, pure=None):
+    """Build (or reuse, when up to date) the FMU of model with its build-time size; returns its path. pure: the
+    physics core as Python alone; default: compiled where a C compiler and Cython are (core_build)."""
     if model not in MODELS:
         raise InputError(f"unknown model {model!r}: allowed are {', '.join(MODELS)}")
     if (size is None) != (MODELS[model].size_attribute is None):
@@ -187,13 +336,23 @@ def build_fmu(model, size=None, out_dir=DEFAULT_FMU_DIR, force=False):
     with tempfile.TemporaryDirectory(prefix="hydrocosim_build_") as tmp:
         stage = Path(tmp)
         script, files = _stage(model, size, stage)
-        digest = _digest(stage, model, size)
+        core = core_build(pure)
+        digest = _digest(stage, model, size, core)
         if not force and target.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
-            return target
+            return _described(target, model, size)
         if not FmuBuilder.has_binary():
             raise BuildError(f"pythonfmu was imported from {Path(pythonfmu.__file__).parent}, a copy without its "
                                "binaries (an FMU's resources?): build the FMUs before loading FMUs in this process")
-        writable_folder(out_dir, "--fmu-dir")
+        writable_folder(out_dir, "--fmu-dir").mkdir(parents=True, exist_ok=True)
+        layer = _compile_status_layer(out_dir)  # first: a compiler that cannot is its error, not the core's
+        if core is not None:
+            try:
+                compiled = compile_core(core, out_dir)
+            except BuildError as error:  # a compiler that cannot: the pure build, as without one
+                warnings.warn(f"{error.args[0]}: the FMUs are built with the pure Python physics core", stacklevel=2)
+                digest = _digest(stage, model, size, None)
+            else:
+                script, files = _stage(model, size, Path(tempfile.mkdtemp(dir=stage)), compiled)
         partial = out_dir / f".{identifier}.fmu.part"
         saved_path = list(sys.path)
         try:
@@ -204,24 +363,30 @@ def build_fmu(model, size=None, out_dir=DEFAULT_FMU_DIR, force=False):
             for name, module in list(sys.modules.items()):  # the build imported the staged copies
                 if str(getattr(module, "__file__", None) or "").startswith(str(stage)):
                     del sys.modules[name]
-        layer = _compile_status_layer(out_dir)
         if layer is not None:
             _insert_status_layer(partial.with_suffix(".fmu"), identifier, layer)
         partial.with_suffix(".fmu").replace(target)
         stamp.write_text(digest + "\n")
-    return target
+    return _described(target, model, size)
 
 
-def build_all(requirements=None, out_dir=DEFAULT_FMU_DIR, force=False):
+def _described(fmu, model, size):
+    """The FMU, with the OSP-IS model description of its ports beside it (<modelName>_OspModelDescription.xml)."""
+    from .osp_model_description import write_model_description
+    write_model_description(fmu, MODELS[model].ports(size))
+    return fmu
+
+
+def build_all(requirements=None, out_dir=DEFAULT_FMU_DIR, force=False, pure=None):
     """Build every (model, size) in requirements (default: every model at its default size); returns
     {(model, size): path}."""
     if requirements is None:
         requirements = [(name, spec.default_size) for name, spec in MODELS.items()]
-    return {(m, s): build_fmu(m, s, out_dir, force) for m, s in requirements}
+    return {(m, s): build_fmu(m, s, out_dir, force, pure) for m, s in requirements}
 
 
-def fmu_paths(scenario, fmu_dir=DEFAULT_FMU_DIR, force=False):
+def fmu_paths(scenario, fmu_dir=DEFAULT_FMU_DIR, force=False, pure=None):
     """{instance name: FMU file} of a scenario: its own files as given, the built-in models built (or reused)."""
     built = build_all(sorted({(i.model, i.size) for i in scenario.instances.values() if i.model},
-                             key=lambda ms: (ms[0], ms[1] or 0)), fmu_dir, force)
+                             key=lambda ms: (ms[0], ms[1] or 0)), fmu_dir, force, pure)
     return {i.name: Path(i.fmu_path) if i.fmu_path else built[(i.model, i.size)] for i in scenario.instances.values()}

@@ -14,6 +14,7 @@ supply's G[j]), which make held-input coupling stable on this stiff system.
 """
 import dataclasses
 import shutil
+import sys
 import tempfile
 import uuid
 import zipfile
@@ -53,8 +54,9 @@ class ExportPlan:
     note: str         # one line: what the host does and what the export changed
 
 
-def plan_export(scenario, target, interface_models=True):
-    """The scenario under the target host's semantics, with interface models unless told otherwise."""
+def plan_export(scenario, target, interface_models=True, ecco=None):
+    """The scenario under the target host's semantics, with interface models unless told otherwise; ecco: the
+    EccoConfiguration of an OSP export run by libcosim's ECCO (ecco_configuration), None for its fixed step."""
     host, propagation = TARGETS[target]
     st = scenario.settings
     if st.start_time != 0.0 and target == "container":
@@ -66,8 +68,11 @@ def plan_export(scenario, target, interface_models=True):
     settings = dataclasses.replace(st, algorithm="jacobi", extrapolation=0, propagation=propagation,
                                    adaptive=False, energy_correction=False)
     hosted = dataclasses.replace(scenario, settings=settings, connections=scenario.connections + added)
-    note = (f"{target}: {host} steps every unit at a fixed {st.step:g} s with inputs held (Jacobi, "
-            f"extrapolation 0), outputs {propagation}")
+    how = f"steps every unit at a fixed {st.step:g} s" if ecco is None else (
+        f"runs ECCO: steps every unit from {ecco['StepSize']:g} s, adapted within [{ecco['MinimumStepSize']:g}, "
+        f"{ecco['MaximumStepSize']:g}] s to the power residuals of "
+        f"{len(power_bonds(scenario)) + len(supply_bonds(scenario))} power bond(s),")
+    note = f"{target}: {host} {how} with inputs held (Jacobi, extrapolation 0), outputs {propagation}"
     if dropped:
         note += f"; not exported: {', '.join(dropped)}"
     bonds = len(power_bonds(scenario))
@@ -103,29 +108,81 @@ def _ordered_connections(scenario):
     return [scenario.connections[i] for level in propagation_levels(scenario) for i in level]
 
 
-def export(scenario, target, out, fmu_dir=DEFAULT_FMU_DIR, interface_models=True):
+def export(scenario, target, out, fmu_dir=DEFAULT_FMU_DIR, interface_models=True, algorithm="fixedStep", ecco=None,
+           groups=True):
     """Export the scenario for the target's host; returns (path written, the plan's one-line note, the stiffness
-    check's warnings for the plan at its start)."""
+    check's warnings for the plan at its start). An OSP export takes libcosim's algorithm (fixedStep, or ecco with
+    ecco's {name: value} over the defaults of ECCO_PARAMETERS) and connects each bond by its ports' variable groups
+    unless told not to."""
     from .master.algorithms import Jacobi
     from .master.stiffness import start_warnings
-    plan = plan_export(scenario, target, interface_models)
-    writer = {"osp": export_osp, "ssp": export_ssp, "container": export_container}[target]
-    path = writer(plan.scenario, out, fmu_dir=fmu_dir)
+    if target != "osp" and (algorithm != "fixedStep" or ecco or not groups):
+        raise InputError(f"--algorithm, --ecco, --variable-connections: options of an osp export, not of {target}")
+    if ecco and algorithm != "ecco":
+        raise InputError("--ecco: ECCO's parameters, for --algorithm ecco only")
+    config = ecco_configuration(scenario, ecco or {}) if algorithm == "ecco" else None
+    plan = plan_export(scenario, target, interface_models, ecco=config)
+    if target == "osp":
+        path = export_osp(plan.scenario, out, fmu_dir=fmu_dir, groups=groups, ecco=config)
+    else:
+        path = {"ssp": export_ssp, "container": export_container}[target](plan.scenario, out, fmu_dir=fmu_dir)
     return path, plan.note, start_warnings(plan.scenario, fmu_paths(plan.scenario, fmu_dir),
                                            Jacobi(plan.scenario.settings))
 
 
-def export_osp(scenario, out_dir, fmu_dir=DEFAULT_FMU_DIR):
-    """Write out_dir/OspSystemStructure.xml and the FMUs it names for a scenario as plan_export gives it;
-    returns the XML's path."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = fmu_paths(scenario, fmu_dir)
-    root = Element("OspSystemStructure", {"xmlns": "http://opensimulationplatform.com/MSMI/OSPSystemStructure",
-                                          "version": "0.1"})
-    SubElement(root, "StartTime").text = repr(scenario.settings.start_time)
-    SubElement(root, "BaseStepSize").text = repr(scenario.settings.step)
-    SubElement(root, "Algorithm").text = "fixedStep"
+# libcosim's EccoConfiguration (osp_config_parser.cpp), in its order: (--ecco name, element, default); the three
+# step sizes are multiples of the scenario's step
+ECCO_PARAMETERS = (
+    ("safety_factor", "SafetyFactor", 0.99), ("step_size", "StepSize", 1.0),
+    ("min_step_size", "MinimumStepSize", 0.01), ("max_step_size", "MaximumStepSize", 10.0),
+    ("min_change_rate", "MinimumChangeRate", 0.2), ("max_change_rate", "MaximumChangeRate", 1.5),
+    ("p_gain", "ProportionalGain", 0.2), ("i_gain", "IntegralGain", 0.15),
+    ("rel_tolerance", "RelativeTolerance", 1e-6), ("abs_tolerance", "AbsoluteTolerance", 1e-6),
+)
+STEP_MULTIPLES = ("step_size", "min_step_size", "max_step_size")
+
+
+def ecco_options(items):
+    """{name: value} of the export command's --ecco NAME=VALUE options; InputError for one of another form."""
+    out = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise InputError(f"--ecco {item}: give NAME=VALUE with a number, NAME one of "
+                             f"{', '.join(n for n, _, _ in ECCO_PARAMETERS)}")
+    return out
+
+
+def ecco_configuration(scenario, given):
+    """{EccoConfiguration element: value}: the defaults (step sizes from the scenario's step) with the given
+    {name: value}; InputError naming the --ecco option that is not allowed."""
+    import math
+    names = {n: element for n, element, _ in ECCO_PARAMETERS}
+    for name, value in given.items():
+        if name not in names:
+            raise InputError(f"--ecco {name}: not an ECCO parameter; allowed: {', '.join(names)}")
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"--ecco {name}={value:g}: must be a positive number")
+    h = scenario.settings.step
+    values = {n: given.get(n, d * h if n in STEP_MULTIPLES else d) for n, _, d in ECCO_PARAMETERS}
+    if not values["min_step_size"] <= values["step_size"] <= values["max_step_size"]:
+        raise InputError(f"--ecco: min_step_size <= step_size <= max_step_size must hold (libcosim checks it), got "
+                         f"{values['min_step_size']:g}, {values['step_size']:g}, {values['max_step_size']:g} s")
+    if not values["min_change_rate"] <= 1 <= values["max_change_rate"]:
+        raise InputError(f"--ecco: min_change_rate <= 1 <= max_change_rate must hold, got "
+                         f"{values['min_change_rate']:g}, {values['max_change_rate']:g}")
+    if not bonds(scenario):
+        raise InputError(f"{scenario.path}: --algorithm ecco: the scenario has no power bond (ECCO adapts its step to "
+                         f"the power residuals of the bonds)")
+    return {names[n]: v for n, v in values.items()}
+
+
+def _simulators(root, scenario, files, out_dir):
+    """The Simulators element: each instance's FMU copied into out_dir, with the values the scenario sets."""
     sims = SubElement(root, "Simulators")
     for inst in scenario.instances.values():
         target = out_dir / files[inst.name].name
@@ -138,23 +195,102 @@ def export_osp(scenario, out_dir, fmu_dir=DEFAULT_FMU_DIR):
             for name, kind, value in values:
                 iv = SubElement(init, "InitialValue", {"variable": name})
                 SubElement(iv, kind, {"value": _literal(kind, value)})
+
+
+def export_osp(scenario, out_dir, fmu_dir=DEFAULT_FMU_DIR, groups=True, ecco=None):
+    """Write out_dir/OspSystemStructure.xml, the FMUs it names and their OSP-IS model descriptions for a scenario
+    as plan_export gives it; returns the XML's path. groups: connect each bond by the variable groups of its ports
+    in those descriptions (False: variable by variable); ecco: libcosim's ECCO with this EccoConfiguration, on
+    every bond."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = fmu_paths(scenario, fmu_dir)
+    root = Element("OspSystemStructure", {"xmlns": "http://opensimulationplatform.com/MSMI/OSPSystemStructure",
+                                          "version": "0.1"})
+    SubElement(root, "StartTime").text = repr(scenario.settings.start_time)
+    SubElement(root, "BaseStepSize").text = repr(scenario.settings.step)
+    SubElement(root, "Algorithm").text = "fixedStep" if ecco is None else "ecco"
+    _simulators(root, scenario, files, out_dir)
+    _write_descriptions(scenario, files, out_dir)
     conns = SubElement(root, "Connections")
-    for c in scenario.connections:
-        vc = SubElement(conns, "VariableConnection")
-        SubElement(vc, "Variable", {"simulator": c.src[0], "name": c.src[1]})
-        SubElement(vc, "Variable", {"simulator": c.dst[0], "name": c.dst[1]})
+    for tag, attributes, ends in osp_connections(scenario, groups, power_bonds=ecco is not None):
+        element = SubElement(conns, tag, attributes)
+        for end in ends:
+            SubElement(element, "VariableGroup" if tag == "VariableGroupConnection" else "Variable", end)
+    if ecco is not None:
+        config = SubElement(root, "EccoConfiguration")
+        for name, value in ecco.items():
+            SubElement(config, name).text = repr(float(value))
     path = out_dir / "OspSystemStructure.xml"
     path.write_bytes(_pretty(root))
     return path
 
 
+def _write_descriptions(scenario, files, out_dir):
+    """<modelName>_OspModelDescription.xml beside each FMU of out_dir whose instances declare ports; InputError
+    where instances of one FMU declare different ones (one file describes the FMU)."""
+    from .osp_model_description import PortError, write_model_description
+    seen = {}
+    for inst in scenario.instances.values():
+        fmu = out_dir / files[inst.name].name
+        if not inst.ports:
+            continue
+        first = seen.setdefault(fmu.name, (inst.name, set(inst.ports)))
+        if first[1] != set(inst.ports):
+            raise InputError(f"{scenario.path}: instances.{inst.name}: its ports differ from those of "
+                             f"instances.{first[0]}, an instance of the same FMU {fmu.name}: an OSP-IS model "
+                             f"description describes an FMU once")
+        if first[0] == inst.name:
+            try:
+                write_model_description(fmu, inst.ports)
+            except PortError as error:
+                raise InputError(f"{scenario.path}: instances.{inst.name}: {error}") from None
+
+
+def osp_connections(scenario, groups=True, power_bonds=False):
+    """The children of OspSystemStructure's Connections, (tag, attributes, ends) each, in the scenario's order:
+    each bond (master.topology.bonds) as one VariableGroupConnection of its two ports, as the OSP-IS model
+    descriptions group them (groups False: its two connections; power_bonds: its effort and flow as the two
+    VariableConnections of a powerBond, with their causalities); every other connection a VariableConnection."""
+    found = bonds(scenario)
+    by_effort, carried = {b.effort: b for b in found}, {b.flow for b in found}
+    out = []
+    for n, c in enumerate(scenario.connections):
+        bond = by_effort.get(n)
+        if bond is not None and power_bonds:
+            out += _power_bond(scenario, bond)
+        elif bond is not None and groups:
+            ends = [{"simulator": inst, "name": port.name} for inst, port in (bond.effort_side, bond.flow_side)]
+            out.append(("VariableGroupConnection", {}, ends))
+        elif n in carried and (power_bonds or groups):
+            continue  # the bond's flow, with its effort above
+        else:
+            out.append(("VariableConnection", {}, [{"simulator": c.src[0], "name": c.src[1]},
+                                                   {"simulator": c.dst[0], "name": c.dst[1]}]))
+    return out
+
+
+def _power_bond(scenario, bond):
+    """The effort and the flow connection of a bond, named as one powerBond, the output and the input said."""
+    name = f"{bond.effort_side[0]}.{bond.effort_side[1].name}-{bond.flow_side[0]}.{bond.flow_side[1].name}"
+    out = []
+    for n in (bond.effort, bond.flow):
+        c = scenario.connections[n]
+        out.append(("VariableConnection", {"powerBond": name},
+                    [{"simulator": c.src[0], "name": c.src[1], "causality": "output"},
+                     {"simulator": c.dst[0], "name": c.dst[1], "causality": "input"}]))
+    return out
+
+
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+# every component's bindings under this one name: ecos applies the sets of one name to the whole system
+SSP_PARAMETER_SET = "scenario"
 
 
 def export_ssp(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
-    """Write an SSP 1.0 archive for a scenario as plan_export gives it; returns its path."""
+    """Write an SSP 1.0 archive of a scenario as plan_export gives it (one parameter set); returns its path."""
     out_file = Path(out_file)
     files = fmu_paths(scenario, fmu_dir)
     name = scenario.path.stem
@@ -176,7 +312,7 @@ def export_ssp(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
         if values:
             binding = SubElement(SubElement(comp, "ssd:ParameterBindings"), "ssd:ParameterBinding")
             pset = SubElement(SubElement(binding, "ssd:ParameterValues"), "ssv:ParameterSet",
-                              {"version": "1.0", "name": inst.name})
+                              {"version": "1.0", "name": SSP_PARAMETER_SET})
             params = SubElement(pset, "ssv:Parameters")
             for pname, kind, value in values:
                 SubElement(SubElement(params, "ssv:Parameter", {"name": pname}), f"ssv:{kind}",
@@ -194,6 +330,10 @@ def export_ssp(scenario, out_file, fmu_dir=DEFAULT_FMU_DIR):
         for f in sorted(set(files.values())):
             z.write(f, f"resources/{f.name}")
     partial.replace(out_file)
+    bound = [inst.name for inst in scenario.instances.values() if _values(inst)]
+    if bound:
+        print(f"hydrocosim: parameter set '{SSP_PARAMETER_SET}' holds the scenario's values for {', '.join(bound)} "
+              f"(ecos: --parameterSet {SSP_PARAMETER_SET}; libcosim applies it by default)", file=sys.stderr)
     return out_file
 
 

@@ -39,6 +39,10 @@ class Results:
             os.umask(umask)
             os.chmod(tmp, 0o666 & ~umask)
             os.replace(tmp, path)
+        except OSError as error:  # a write that fails (a full disk, a file too large) names no file
+            Path(tmp).unlink(missing_ok=True)
+            error.filename = error.filename if error.filename and error.filename != tmp else str(path)
+            raise
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise

@@ -6,6 +6,7 @@ are the model's own (hydrocosim.models), the ones its FMU makes in any host.
 """
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -416,7 +417,8 @@ def _parse_ref(chk, text, key, instances):
         chk.fail(key, f"must be 'instance.variable', got {text!r}")
     inst, var = text.split(".", 1)
     if inst not in instances:
-        chk.fail(key, f"unknown instance {inst!r}; allowed: {', '.join(instances)}")
+        chk.fail(key, f"{text!r}: unknown instance {inst!r} (the part before the first '.'); the instances are "
+                      f"{', '.join(instances)}")
     if var not in instances[inst].variables:
         chk.fail(key, f"{instances[inst].identifier} has no variable {var!r}")
     return inst, var
@@ -485,7 +487,7 @@ def port_line_pairs(instances, line):
 def _ports_said(instances, text):
     inst = text.split(".", 1)[0] if isinstance(text, str) else None
     if inst not in instances:
-        return "not an instance's port"
+        return f"not an instance's port (unknown instance {inst!r}; the instances are {', '.join(instances)})"
     names = [p.name for p in instances[inst].ports]
     return f"{instances[inst].identifier} has no port {text.split('.', 1)[1]!r}" + \
         (f" (its ports: {', '.join(names)})" if names else " (it declares no ports)")
@@ -551,19 +553,79 @@ def _record(chk, rec, instances, connections):
     return [_parse_ref(chk, name, f"record.variables[{i}]", instances) for i, name in enumerate(names)]
 
 
+MAX_DEPTH = 64  # arrays and tables inside each other: a scenario needs a handful
+MAX_STEPS = 1e8  # communication steps of a run: each is a row of results (~1 kB) kept in memory
+
+
 def _read(path):
     if not path.is_file():
         raise InputError(f"{path}: scenario file not found")
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise InputError(f"{path}: not valid TOML: {error}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise InputError(f"{path}: nested deeper than the TOML reader can follow (arrays or inline tables inside "
+                         f"each other); a scenario may nest at most {MAX_DEPTH} levels") from None
+    where = _too_deep(data)
+    if where is not None:
+        raise InputError(f"{path}: {where}: nested deeper than {MAX_DEPTH} levels (arrays and tables inside each "
+                         f"other), the most a scenario may nest")
+    return data
+
+
+def _too_deep(data):
+    """The key path of the first value nested deeper than MAX_DEPTH, or None (iterative: any depth is safe)."""
+    stack = [(data, "", 0)]
+    while stack:
+        value, key, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            return key or "(top level)"
+        if isinstance(value, dict):
+            stack.extend((v, f"{key}.{_key(k)}" if key else _key(k), depth + 1) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((v, f"{key}[{i}]", depth + 1) for i, v in enumerate(value))
+    return None
+
+
+def _key(name):
+    """A TOML key as a scenario file writes it: bare if it can be, else quoted ("G,1")."""
+    bare = name and name.isascii() and all(c.isalnum() or c in "_-" for c in name)
+    return name if bare else json.dumps(name, ensure_ascii=False)
+
+
+def _instance_names(chk, raw):
+    """Instance names are identifiers: they become parts of variable names ("G1.p1"), results.csv's header
+    fields and file names (fig4_pressures_G1.png), so no ',', '/', '.', space or empty name."""
+    for name in raw:
+        if not name.isidentifier():
+            chk.fail(f"instances.{json.dumps(name, ensure_ascii=False)}",
+                     "an instance name must be an identifier (letters, digits and _; not starting with a digit)")
+
+
+def _short(x, digits=3):
+    """A number as the messages write it: 4e9, 1e8, 2.5e8, 1e-9."""
+    mantissa, _, exponent = f"{x:.{digits}g}".partition("e")
+    return f"{mantissa}e{int(exponent)}" if exponent else mantissa
+
+
+class StepLimitError(InputError):
+    """More communication steps than load_scenario's max_steps: the command line's run takes --force."""
+
+
+def _check_steps(chk, st, max_steps, step_given):
+    n = (st.stop_time - st.start_time) / st.step
+    if n > max_steps * (1 + 1e-9):  # not refused for the rounding of (stop - start) / step
+        what = f"--step {_short(st.step, 6)}" if step_given else f"simulation.step = {_short(st.step, 6)}"
+        raise StepLimitError(f"{chk.path}: {what} over {_short(st.stop_time - st.start_time, 6)} s is {_short(n)} "
+                             f"steps, above the limit of {_short(max_steps)}")
 
 
 def load_scenario(path: str | Path, step: float | None = None, stop_time: float | None = None,
                   algorithm: str | None = None, extrapolation: int | None = None, propagation: str | None = None,
-                  **options) -> Scenario:
-    """Read and check a scenario file; keyword arguments override its [simulation] settings."""
+                  max_steps: float = MAX_STEPS, **options) -> Scenario:
+    """Read and check a scenario file; keyword arguments override its [simulation] settings. More than
+    max_steps communication steps ((stop - start) / step) raise StepLimitError (math.inf: no limit)."""
     path = Path(path)
     chk = _Checker(path)
     data = _read(path)
@@ -571,9 +633,11 @@ def load_scenario(path: str | Path, step: float | None = None, stop_time: float 
     sim = chk.table(data.get("simulation", {}), "simulation")
     settings = _settings(chk, sim, {"step": step, "stop_time": stop_time, "algorithm": algorithm,
                                     "extrapolation": extrapolation, "propagation": propagation, **options})
+    _check_steps(chk, settings, max_steps, step is not None)
     raw = chk.table(data.get("instances", {}), "instances")
     if not raw:
         chk.fail("instances", "missing: a scenario needs at least one instance")
+    _instance_names(chk, raw)
     instances = {name: _load_instance(chk, name, table, path.parent) for name, table in raw.items()}
     connections = _connections(chk, data.get("connections", []), instances)
     _joint_frames(chk, instances, connections)

@@ -20,19 +20,22 @@ from .step_control import AdaptiveStep, FixedGrid
 from .stiffness import StiffnessMonitor
 from .system import FmuError
 
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
 
 @contextmanager
 def interrupts():
-    """Ctrl-C noted, to be taken between steps: raised inside an FMU's Python code it would be a fatal error
-    of that FMU. Yields the list the signals are appended to."""
-    caught, previous = [], None
+    """Ctrl-C and SIGTERM noted, to be taken between steps: raised inside an FMU's Python code they would be a
+    fatal error of that FMU. Yields the list the signal numbers are appended to; both handlers are restored."""
+    caught, previous = [], {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+        for signum in SIGNALS:
+            previous[signum] = signal.signal(signum, lambda signum, frame: caught.append(signum))
     try:
         yield caught
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
 
 
 class Execution:
@@ -75,8 +78,11 @@ class Execution:
             except Diverged as diverged:  # stopped before garbage is computed for long
                 error = str(diverged)
         if interrupted and error is None and t < stop:
-            error = f"interrupted at t = {t:.9g} s"
-        return self.results(error, bool(interrupted), time.perf_counter() - wall0)
+            how = "terminated (SIGTERM)" if interrupted[0] == signal.SIGTERM else "interrupted"
+            error = f"{how} at t = {t:.9g} s"
+        results = self.results(error, bool(interrupted), time.perf_counter() - wall0)
+        results.stats["signal"] = interrupted[0] if interrupted else None
+        return results
 
     def advance(self, t):
         """One accepted communication step from t (repeated smaller where the step control says so)."""
