@@ -8,6 +8,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException, calloc, free
 from fmpy.fmi2 import (
@@ -16,6 +17,8 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Real,
+    fmi2ValueReference,
 )
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
@@ -45,7 +48,13 @@ class FmuArchive:
         self.path = Path(path)
         self.model_description = read_model_description(str(self.path))
         self._tmp = tempfile.mkdtemp(prefix="hydrocosim_fmu_")
-        self.unzip_dir = extract(str(self.path), unzipdir=self._tmp)
+        try:
+            self.unzip_dir = extract(str(self.path), unzipdir=self._tmp)
+        except BaseException as error:  # a bad archive, a full disk, Ctrl-C or SIGTERM: leave no folder behind
+            self.close()
+            if isinstance(error, OSError) and not error.filename:  # a write that failed names no file
+                error.filename = f"{self.path} (unpacked into {self._tmp})"
+            raise
         self.vrs = {v.name: v.valueReference for v in self.model_description.modelVariables}
 
     def close(self):
@@ -114,6 +123,10 @@ class FmuInstance:
         finally:
             self.fmu_time += time.perf_counter() - t0
 
+    def real_group(self, vrs):
+        """A RealGroup of these value references: got and set in one FMI call each, buffers made once."""
+        return RealGroup(self, vrs)
+
     def set_real(self, vrs, values):
         self._timed(self._fmu.setReal, vrs, values)
 
@@ -162,3 +175,35 @@ class FmuInstance:
                 pass
             self._fmu.freeInstance()
             _LOGS.pop(self._key, None)
+
+
+class RealGroup:
+    """A fixed list of an instance's Real value references, read and written in one fmi2GetReal or fmi2SetReal
+    each with no conversion per call: the value-reference array and the value buffer are made once, and
+    `values` is a numpy view of the buffer. Statuses, messages and the clock as FmuInstance's own calls."""
+
+    def __init__(self, instance, vrs):
+        self.instance, self.n = instance, len(vrs)
+        self._vrs = (fmi2ValueReference * self.n)(*vrs)
+        self._buffer = (fmi2Real * self.n)()
+        self.values = np.frombuffer(self._buffer, dtype=np.float64)
+        functions = instance._fmu._functions
+        self._get, self._set = functions["fmi2GetReal"], functions["fmi2SetReal"]
+
+    def _call(self, function, name):
+        fmu = self.instance
+        t0, logged = time.perf_counter(), len(fmu.messages)
+        status = function(fmu._fmu.component, self._vrs, self.n, self._buffer)
+        fmu.fmu_time += time.perf_counter() - t0
+        if status > 1:  # above fmi2Warning, as fmpy's own calls raise
+            raise FmuCallError(fmu.name, name, status, [m for s, m in fmu.messages[logged:] if s != "OK"])
+
+    def get(self):
+        """The values now (the view of the buffer, valid until the next get)."""
+        self._call(self._get, "fmi2GetReal")
+        return self.values
+
+    def set(self, values):
+        """Set the values (any sequence of n numbers)."""
+        self.values[:] = values
+        self._call(self._set, "fmi2SetReal")

@@ -46,24 +46,26 @@ class CoupledSystem:
         self._plan()
 
     def _plan(self):
-        """Value references grouped per instance for every batched call of a step."""
+        """The batched calls of a step, made once: per instance, the connections of each call with its RealGroup
+        (one fmi2GetReal or fmi2SetReal, its arrays built here)."""
         conns, fmus = self.connections, self.instances
         self.src_vr = [fmus[c.src[0]].vr([c.src[1]])[0] for c in conns]
         self.dst_vr = [fmus[c.dst[0]].vr([c.dst[1]])[0] for c in conns]
+        self._groups = {}
 
         def by_instance(indices, end):
             groups = {}
             for i in indices:
                 groups.setdefault(getattr(conns[i], end)[0], []).append(i)
-            return [(name, idx, [self.src_vr[i] if end == "src" else self.dst_vr[i] for i in idx])
-                    for name, idx in groups.items()]
+            return [(name, np.array(idx, dtype=int), fmus[name].real_group(
+                [self.src_vr[i] if end == "src" else self.dst_vr[i] for i in idx])) for name, idx in groups.items()]
 
         self.level_plan = [(by_instance(lv, "src"), by_instance(lv, "dst")) for lv in self.levels]
         self._inputs = {name: by_instance([i for i, c in enumerate(conns) if c.dst[0] == name], "dst")
                         for name in self.units}
         self._outputs = {name: by_instance([i for i, c in enumerate(conns) if c.src[0] == name], "src")
                          for name in self.units}
-        self._into = {name: [i for _, idx, _ in self._inputs[name] for i in idx] for name in self.units}
+        self._into = {name: [int(i) for _, idx, _ in self._inputs[name] for i in idx] for name in self.units}
 
     # -- what an algorithm uses ------------------------------------------------------------------------
     def inputs_of(self, name: str) -> list[int]:
@@ -93,8 +95,8 @@ class CoupledSystem:
         """Set unit `name`'s connected inputs from held[connection], after the manipulators adjusted held."""
         for manipulator in self.manipulators:
             manipulator.adjust(name, held, h)
-        for _, idx, vrs in self._inputs[name]:
-            self.instances[name].set_real(vrs, [held[i] for i in idx])
+        for _, idx, group in self._inputs[name]:
+            group.set(held[idx])
 
     def do_step(self, name: str, t: float, h: float) -> None:
         self.instances[name].do_step(t, h)
@@ -102,8 +104,8 @@ class CoupledSystem:
     def outputs(self, name: str) -> dict[int, float]:
         """{connection: value} of unit `name`'s connected outputs, as they are now."""
         out = {}
-        for _, idx, vrs in self._outputs[name]:
-            out.update(zip(idx, self.instances[name].get_real(vrs)))
+        for _, idx, group in self._outputs[name]:
+            out.update(zip(idx.tolist(), group.get().tolist()))
         return out
 
     def step_all(self, held: np.ndarray, t: float, h: float) -> None:
@@ -121,26 +123,27 @@ class CoupledSystem:
     def propagate(self, values: np.ndarray) -> np.ndarray:
         """Get every connected output and set its inputs, level by level through direct feedthrough."""
         for gets, sets in self.level_plan:
-            for name, idx, vrs in gets:
-                out = self.instances[name].get_real(vrs)
-                for i, x in zip(idx, out):
-                    values[i] = x
-            for name, idx, vrs in sets:
-                self.instances[name].set_real(vrs, [values[i] for i in idx])
+            for _, idx, group in gets:
+                values[idx] = group.get()
+            for _, idx, group in sets:
+                group.set(values[idx])
         return values
 
     def transfer(self, values: np.ndarray) -> np.ndarray:
         """Get every connected output first, then set every input (as libcosim does): no feedthrough."""
         for gets, _ in self.level_plan:
-            for name, idx, vrs in gets:
-                values[idx] = self.instances[name].get_real(vrs)
+            for _, idx, group in gets:
+                values[idx] = group.get()
         for _, sets in self.level_plan:
-            for name, idx, vrs in sets:
-                self.instances[name].set_real(vrs, [values[i] for i in idx])
+            for _, idx, group in sets:
+                group.set(values[idx])
         return values
 
-    def read(self, name: str, vrs: list) -> list:
-        return self.instances[name].get_real(vrs)
+    def read(self, name: str, vrs: list) -> np.ndarray:
+        """The values of unit `name`'s value references vrs now (its RealGroup made at the first read)."""
+        key = (name, tuple(vrs))
+        group = self._groups.get(key) or self._groups.setdefault(key, self.instances[name].real_group(vrs))
+        return group.get()
 
     def initialize(self, t0: float, t_end: float, order: int) -> np.ndarray:
         """Initialization mode: parameters and fixed inputs set, connected inputs given their initial values,

@@ -8,13 +8,19 @@ kept. It takes half the time of the loop for three links.
 """
 import functools
 import math
+import sys
 
 MAX_LINKS = 12  # beyond, the loop: the generated code grows with n^2
+COMPILED = "unrolled_compiled"  # the compiled build's module of them, where the FMU's core has one
 
 
 @functools.cache
 def planar_mass_and_bias_for(n):
-    """planar_mass_and_bias(chain, q, qd, gravity) -> (M, h) for chains of n links, unrolled (eq. 7)."""
+    """planar_mass_and_bias(chain, q, qd, gravity) -> (M, h) for chains of n links, unrolled (eq. 7): in an FMU of
+    the compiled build, this same source compiled with C doubles (hydrocosim.build.unrolled_sources)."""
+    compiled = getattr(sys.modules.get(f"{__package__}.{COMPILED}"), f"planar_mass_and_bias_{n}", None)
+    if compiled is not None:
+        return compiled
     namespace = {"math": math}
     exec(compile(planar_source(n), f"<planar_mass_and_bias, {n} links>", "exec"), namespace)  # noqa: S102
     return namespace["planar_mass_and_bias"]

@@ -1,0 +1,199 @@
+"""The compiled build of the physics core against the pure one: the compiled FMUs carry the extension modules and
+run them, give the pure build's results, and fall back to the pure modules, saying so, where the compiled ones do
+not import. Each run is a process of its own: the FMUs' core package is cached by name for the whole process."""
+import hashlib
+import importlib.util
+import json
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hydrocosim import build
+from hydrocosim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SEED = ROOT / "scenarios" / "seed_three_link.toml"
+STOP = 0.5
+
+needs_compiler = pytest.mark.skipif(build.c_compiler() is None or importlib.util.find_spec("Cython") is None,
+                                    reason="no C compiler or Cython: no compiled build")
+
+RUN = r"""
+import json, sys
+import numpy as np
+from hydrocosim import fmi2
+from hydrocosim.master import co_simulate
+from hydrocosim.scenario import load_scenario
+seed, stop, fmus, out = sys.argv[1], float(sys.argv[2]), json.loads(sys.argv[3]), sys.argv[4]
+archive = fmi2.FmuArchive(fmus["G1"])
+probes = [fmi2.FmuInstance(archive, f"probe{i}") for i in range(2)]
+for p in probes:  # pythonfmu hands on what an instance logged at its instantiation with its next call
+    p.enter_initialization(0.0, stop)
+logs = [list(p.messages) for p in probes]
+for p in probes:
+    p.free()
+results = co_simulate(load_scenario(seed, stop_time=stop), fmus=fmus)
+core = sys.modules["hydrocosim_fmu_core"]
+physics = {n: m.__file__ for n, m in sys.modules.items() if n.startswith("hydrocosim_fmu_core.physics.")}
+physics["planar3"] = sys.modules["hydrocosim_fmu_core.physics.unrolled"].planar_mass_and_bias_for(3).__module__
+np.save(out, np.column_stack([results.time, results.values]))
+print(json.dumps({"core": core.core, "fallback": core.fallback, "physics": physics, "logs": logs}))
+"""
+
+
+def _run(fmus, out, stop=STOP):
+    """Run the seed on the FMU files in a fresh process: (its values, what it says of the core)."""
+    done = subprocess.run([sys.executable, "-c", RUN, str(SEED), str(stop), json.dumps({k: str(v) for k, v in
+                          fmus.items()}), str(out)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return np.load(out), json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def builds(tmp_path_factory):
+    scenario = load_scenario(SEED, stop_time=STOP)
+    pure_dir, compiled_dir = tmp_path_factory.mktemp("pure"), tmp_path_factory.mktemp("compiled")
+    pure = build.fmu_paths(scenario, pure_dir, pure=True)
+    compiled = build.fmu_paths(scenario, compiled_dir, pure=False)
+    return tmp_path_factory, pure, compiled
+
+
+@pytest.fixture(scope="module")
+def pure_run(builds):
+    """The seed's values and what the run said, on the pure build."""
+    tmp, pure, _ = builds
+    return _run(pure, tmp.mktemp("run") / "pure.npy")
+
+
+def _compiled_members(fmu):
+    with zipfile.ZipFile(fmu) as z:
+        return [n for n in z.namelist() if f"/{build.COMPILED}/" in n]
+
+
+def test_digest_tells_pure_from_compiled(tmp_path):
+    """A cached FMU of one kind is not reused for the other: the digests differ."""
+    script, _ = build._stage("HydraulicCylinder", None, tmp_path)
+    key = build.core_build(pure=False) or "a compiled build's key"
+    assert build._digest(tmp_path, "HydraulicCylinder", None, None) != \
+        build._digest(tmp_path, "HydraulicCylinder", None, key)
+    assert build.core_build(pure=True) is None
+
+
+@needs_compiler
+def test_compiled_fmu_runs_the_compiled_core_like_the_pure_one(builds, pure_run):
+    tmp, pure, compiled = builds
+    names = build.compiled_modules()
+    assert names and {"hydraulics", "kinematics"} <= set(names)
+    for instance, fmu in compiled.items():
+        members = _compiled_members(fmu)
+        assert sorted(Path(m).name for m in members) == \
+            sorted(["SHA256SUMS"] + [f"{name}{build._extension_suffix()}" for name in names]), instance
+        assert not _compiled_members(pure[instance])
+        assert fmu.stat().st_size > pure[instance].stat().st_size
+    pure_values, pure_said = pure_run
+    compiled_values, compiled_said = _run(compiled, tmp.mktemp("run") / "compiled.npy")
+    assert pure_said["core"] == "pure" and pure_said["fallback"] is None
+    assert compiled_said["core"] == "compiled" and compiled_said["fallback"] is None
+    for name in names:  # the extension modules, not the .py beside them
+        assert compiled_said["physics"][f"hydrocosim_fmu_core.physics.{name}"].endswith(build._extension_suffix())
+        assert pure_said["physics"].get(f"hydrocosim_fmu_core.physics.{name}", ".py").endswith(".py")
+    assert compiled_said["physics"]["planar3"] == "hydrocosim_fmu_core.physics.unrolled_compiled"
+    assert pure_said["physics"]["planar3"] is None  # the generated Python of physics.unrolled
+    assert not any("compiled physics" in text for log in compiled_said["logs"] for _, text in log)
+    assert pure_values.shape == compiled_values.shape and pure_values.shape[0] == round(STOP / 1e-3) + 1
+    scale = np.maximum(np.abs(pure_values), 1e-300)
+    assert np.max(np.abs(compiled_values - pure_values) / scale) <= 1e-12
+    assert np.array_equal(compiled_values, pure_values)  # bit for bit, as measured (docs/fmus.md)
+
+
+def _rewritten(fmus, folder, change):
+    """Copies of the FMU files in folder, each member's bytes through change(member name, bytes)."""
+    out = {}
+    for instance, fmu in fmus.items():
+        target = folder / fmu.name
+        if not target.exists():
+            with zipfile.ZipFile(fmu) as old, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as new:
+                for info in old.infolist():
+                    new.writestr(info, change(info.filename, old.read(info)))
+        out[instance] = target
+    return out
+
+
+def _fallen_back(said, why):
+    assert said["core"] == "pure" and why in said["fallback"], said["fallback"]
+    assert said["physics"].pop("planar3") is None
+    assert said["physics"] and all(path.endswith(".py") for path in said["physics"].values())
+    for log in said["logs"]:  # every instance says it once, as a warning
+        fallbacks = [(status, text) for status, text in log if "compiled physics modules did not import" in text]
+        assert len(fallbacks) == 1 and fallbacks[0][0] == "WARNING", log
+
+
+@needs_compiler
+def test_truncated_compiled_module_falls_back_to_pure(builds, pure_run):
+    """A truncated extension module in the FMU (a damaged copy, which would end the process if it were loaded):
+    the pure modules run, each instance logs it once, and the results are the pure build's."""
+    tmp, _, compiled = builds
+    kinematics = f"/{build.COMPILED}/kinematics."
+    broken = _rewritten(compiled, tmp.mktemp("truncated"),
+                        lambda name, data: data[:len(data) // 3] if kinematics in name else data)
+    values, said = _run(broken, tmp.mktemp("run") / "broken.npy")
+    _fallen_back(said, "is damaged")
+    assert np.array_equal(values, pure_run[0])
+
+
+@needs_compiler
+def test_unloadable_compiled_module_falls_back_to_pure(builds):
+    """An extension module that does not import (here not one at all, its checksum made to match): the modules
+    compiled before it are dropped too, and the whole core is the pure one."""
+    tmp, _, compiled = builds
+    garbage = b"not an ELF shared object"
+    kinematics = f"kinematics{build._extension_suffix()}"
+
+    def change(name, data):
+        if name.endswith(f"/{kinematics}"):
+            return garbage
+        if name.endswith("/SHA256SUMS"):
+            lines = [f"{hashlib.sha256(garbage).hexdigest()}  {kinematics}" if line.endswith(f"  {kinematics}")
+                     else line for line in data.decode().splitlines()]
+            return ("\n".join(lines) + "\n").encode()
+        return data
+    broken = _rewritten(compiled, tmp.mktemp("garbage"), change)
+    values, said = _run(broken, tmp.mktemp("run") / "garbage.npy", stop=0.05)
+    _fallen_back(said, "ImportError")
+    assert values.shape[0] == round(0.05 / 1e-3) + 1 and np.all(np.isfinite(values))
+
+
+def test_without_compiler_or_cython_the_build_is_pure(monkeypatch):
+    """No C compiler, or no Cython: the pure build, with a note; HYDROCOSIM_PURE makes every build pure."""
+    monkeypatch.setattr(build, "c_compiler", lambda: None)
+    with pytest.warns(UserWarning, match="no C compiler"):
+        assert build.core_build() is None
+    monkeypatch.undo()
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "Cython" else find_spec(name, *a))
+    if build.c_compiler() is not None:
+        with pytest.warns(UserWarning, match="no Cython"):
+            assert build.core_build() is None
+    monkeypatch.undo()
+    monkeypatch.setenv(build.PURE_ENV, "1")
+    assert build.core_build() is None
+    monkeypatch.setenv(build.PURE_ENV, "0")
+    if build.c_compiler() is not None and find_spec("Cython") is not None:
+        assert build.core_build() is not None
+
+
+@needs_compiler
+def test_build_pure_option_and_the_default_build_replace_each_other(tmp_path, capsys):
+    """`hydrocosim build --pure` into a folder not there yet: no compiled modules; the default build after it
+    rebuilds them compiled (a cached FMU of one kind is not taken for the other), and --pure again pure."""
+    from hydrocosim.cli import main
+    out = tmp_path / "not" / "there"
+    for pure, compiled in ((True, False), (False, True), (True, False)):
+        assert main(["build", str(SEED), "--fmu-dir", str(out), *(["--pure"] if pure else [])]) == 0
+        paths = [Path(p) for p in capsys.readouterr().out.split()]
+        assert len(paths) == 3
+        assert all(bool(_compiled_members(p)) == compiled for p in paths), (pure, paths)
