@@ -7,7 +7,7 @@ import pytest
 
 from conftest import SEED
 from hydrocosim.build import fmu_paths
-from hydrocosim.fmi2 import FmuArchive, FmuCallError, FmuInstance
+from hydrocosim.fmi2 import FmuArchive, FmuCallError, FmuInstance, RealGroup
 from hydrocosim.master import co_simulate
 from hydrocosim.scenario import load_scenario
 
@@ -25,7 +25,7 @@ class ListGroup:
         self.instance.set_real(self.vrs, list(values))
 
 
-@pytest.mark.parametrize("settings", [dict(), dict(algorithm="jacobi", extrapolation=1, propagation="after-step"),
+@pytest.mark.parametrize("settings", [dict(), dict(algorithm="jacobi", extrapolation=0, propagation="after-step"),
                                       dict(algorithm="iterative", extrapolation=0)], ids=["gs2", "jacobi", "iterative"])
 def test_grouped_calls_give_the_results_of_list_calls_bit_for_bit(fmu_dir, monkeypatch, settings):
     sc = load_scenario(SEED, stop_time=0.05, **settings)
@@ -66,3 +66,21 @@ def test_recorded_values_are_copies_not_the_shared_buffer(fmu_dir):
     sc = load_scenario(SEED, stop_time=0.02)
     res = co_simulate(dataclasses.replace(sc, record=[("arm", "q[1]"), ("G1", "p1")]), fmu_dir=fmu_dir)
     assert len(np.unique(res["G1.p1"])) > 10
+
+
+def test_the_exported_plan_sets_each_unit_once_a_step(fmu_dir, monkeypatch):
+    """Jacobi, inputs held (order 0), outputs set after the step (the OSP export's plan): the held inputs set
+    again before the next step are the values set after the last one, and cost no call; as libcosim, one
+    fmi2SetReal per unit with inputs and step (counted over the 20 steps that a run of 40 has more than one of
+    20)."""
+    calls = []
+    original = RealGroup._call
+    monkeypatch.setattr(RealGroup, "_call", lambda self, f, name: (calls.append(name), original(self, f, name))[1])
+    counts = []
+    for stop in (0.02, 0.04):
+        sc = load_scenario(SEED, stop_time=stop, algorithm="jacobi", extrapolation=0, propagation="after-step")
+        calls.clear()
+        co_simulate(sc, fmu_dir=fmu_dir)
+        counts.append(calls.count("fmi2SetReal"))
+    fed = {c.dst[0] for c in sc.connections}
+    assert counts[1] - counts[0] == 20 * len(fed), (counts, fed)

@@ -81,6 +81,7 @@ class FmuInstance:
         self.archive = archive
         self.messages = [] if log is None else log  # (status, text), possibly shared by the instances of a run
         self.fmu_time = 0.0
+        self.inputs_changed = 0  # counts what may change inputs behind a RealGroup's back (RealGroup.set)
         self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=archive.unzip_dir,
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._key = next(_KEYS)
@@ -128,12 +129,14 @@ class FmuInstance:
         return RealGroup(self, vrs)
 
     def set_real(self, vrs, values):
+        self.inputs_changed += 1
         self._timed(self._fmu.setReal, vrs, values)
 
     def get_real(self, vrs):
         return self._timed(self._fmu.getReal, vrs)
 
     def set_integer(self, vrs, values):
+        self.inputs_changed += 1
         self._timed(self._fmu.setInteger, vrs, values)
 
     def enter_initialization(self, start_time, stop_time):
@@ -150,6 +153,7 @@ class FmuInstance:
         return self._timed(self._fmu.getFMUstate)
 
     def set_state(self, state):
+        self.inputs_changed += 1  # the state holds the inputs of its time
         self._timed(self._fmu.setFMUstate, state)
 
     def free_state(self, state):
@@ -180,7 +184,9 @@ class FmuInstance:
 class RealGroup:
     """A fixed list of an instance's Real value references, read and written in one fmi2GetReal or fmi2SetReal
     each with no conversion per call: the value-reference array and the value buffer are made once, and
-    `values` is a numpy view of the buffer. Statuses, messages and the clock as FmuInstance's own calls."""
+    `values` is a numpy view of the buffer. Statuses, messages and the clock as FmuInstance's own calls.
+    A set of the very values this group set last, with nothing else set or restored since, is not repeated:
+    a held input set again before the step (the hold rule of order 0) costs no call."""
 
     def __init__(self, instance, vrs):
         self.instance, self.n = instance, len(vrs)
@@ -189,6 +195,8 @@ class RealGroup:
         self.values = np.frombuffer(self._buffer, dtype=np.float64)
         functions = instance._fmu._functions
         self._get, self._set = functions["fmi2GetReal"], functions["fmi2SetReal"]
+        self._bits = self.values.view(np.int64)  # compared bit for bit: -0.0 is not 0.0, NaN is itself
+        self._set_at = None  # instance.inputs_changed when this group last set its values
 
     def _call(self, function, name):
         fmu = self.instance
@@ -205,5 +213,11 @@ class RealGroup:
 
     def set(self, values):
         """Set the values (any sequence of n numbers)."""
-        self.values[:] = values
+        fmu, new = self.instance, np.asarray(values, dtype=np.float64)
+        if self._set_at == fmu.inputs_changed and np.array_equal(self._bits, new.view(np.int64)):
+            return
+        self._set_at = None
+        self.values[:] = new
         self._call(self._set, "fmi2SetReal")
+        fmu.inputs_changed += 1
+        self._set_at = fmu.inputs_changed

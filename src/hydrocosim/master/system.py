@@ -130,12 +130,13 @@ class CoupledSystem:
         return values
 
     def transfer(self, values: np.ndarray) -> np.ndarray:
-        """Get every connected output first, then set every input (as libcosim does): no feedthrough."""
+        """Get every connected output first, then set every input (as libcosim does): no feedthrough. The sets
+        are each unit's own input groups, which set_inputs then finds already set where the hold keeps them."""
         for gets, _ in self.level_plan:
             for _, idx, group in gets:
                 values[idx] = group.get()
-        for _, sets in self.level_plan:
-            for _, idx, group in sets:
+        for name in self.units:
+            for _, idx, group in self._inputs[name]:
                 group.set(values[idx])
         return values
 
