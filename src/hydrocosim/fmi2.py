@@ -195,8 +195,8 @@ class RealGroup:
         self.values = np.frombuffer(self._buffer, dtype=np.float64)
         functions = instance._fmu._functions
         self._get, self._set = functions["fmi2GetReal"], functions["fmi2SetReal"]
-        self._bits = self.values.view(np.int64)  # compared bit for bit: -0.0 is not 0.0, NaN is itself
-        self._set_at = None  # instance.inputs_changed when this group last set its values
+        self._last = None  # the bytes of the values this group set last: -0.0 is not 0.0, NaN is itself
+        self._set_at = None  # instance.inputs_changed when this group last set them
 
     def _call(self, function, name):
         fmu = self.instance
@@ -214,10 +214,11 @@ class RealGroup:
     def set(self, values):
         """Set the values (any sequence of n numbers)."""
         fmu, new = self.instance, np.asarray(values, dtype=np.float64)
-        if self._set_at == fmu.inputs_changed and np.array_equal(self._bits, new.view(np.int64)):
+        data = new.tobytes()
+        if self._set_at == fmu.inputs_changed and data == self._last:
             return
         self._set_at = None
         self.values[:] = new
         self._call(self._set, "fmi2SetReal")
         fmu.inputs_changed += 1
-        self._set_at = fmu.inputs_changed
+        self._set_at, self._last = fmu.inputs_changed, data
