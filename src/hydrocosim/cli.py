@@ -411,12 +411,9 @@ def _write_failed(error, out, staging, results):
 def _compressed(results, path):
     """results as bzip2-compressed CSV (about a third of the size), or None if that cannot be written either."""
     import bz2
-
-    import numpy as np
     try:
         with bz2.open(path, "wt", encoding="utf-8", newline="") as f:
-            f.write(",".join(["time"] + results.names) + "\n")
-            np.savetxt(f, np.column_stack([results.time, results.values]), delimiter=",", fmt="%.17g")
+            results.write_rows(f)
     except OSError:
         path.unlink(missing_ok=True)
         return None

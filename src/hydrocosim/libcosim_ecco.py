@@ -16,17 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .osp_model_description import fmu_description, group_variables
+from .osp_model_description import _local, fmu_description, group_variables
 
 # libcosimpy's EccoParams field of each EccoConfiguration element
 ECCO_FIELDS = {"SafetyFactor": "safety_factor", "StepSize": "step_size", "MinimumStepSize": "min_step_size",
                "MaximumStepSize": "max_step_size", "MinimumChangeRate": "min_change_rate",
                "MaximumChangeRate": "max_change_rate", "ProportionalGain": "p_gain", "IntegralGain": "i_gain",
                "RelativeTolerance": "rel_tolerance", "AbsoluteTolerance": "abs_tolerance"}
-
-
-def _local(tag):
-    return tag.rsplit("}", 1)[-1]
 
 
 def _children(element, name):

@@ -9,14 +9,13 @@ signal channel's values) is a group `<port>.<role>` of its own: the quantity OSP
 AngularDisplacement) or a Generic group (`rod.stiffness`). A signal channel is its role groups alone. Writer and
 reader share the tables below: one mechanism, whatever the model.
 """
-import os
-import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 from xml.dom.minidom import parseString
 
 from .models.ports import EFFORT, EFFORT_SIDE, FLOW_SIDE, HYDRAULIC, KINDS, ROLES, ROTATIONAL, SIGNAL, Port, role_of
+from .results import replaced_atomically
 
 NAMESPACE = "https://open-simulation-platform.com/OspModelDescription/1.0.1"
 VERSION = "1.0"  # OspModelDescription-1.0.1.xsd fixes the version attribute at 1.0
@@ -210,15 +209,8 @@ def write_model_description(fmu_path, ports, folder=None):
     path = Path(folder if folder is not None else Path(fmu_path).parent) / f"{name}_OspModelDescription.xml"
     data = description_xml(ports, variables, units)
     if not path.is_file() or path.read_bytes() != data:
-        # a private sibling, then a rename: builds may run side by side; open() gives it the mode of every other
-        # output (0666 less the umask), which mkstemp's 0600 would not
-        partial = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}")
-        try:
-            with open(partial, "xb") as f:
-                f.write(data)
-            os.replace(partial, path)
-        finally:
-            partial.unlink(missing_ok=True)
+        with replaced_atomically(path) as partial:  # builds may run side by side
+            partial.write_bytes(data)
     return path
 
 

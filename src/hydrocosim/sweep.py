@@ -22,6 +22,7 @@ from pathlib import Path
 
 from .build import DEFAULT_FMU_DIR, fmu_paths
 from .errors import InputError, SimulationError
+from .results import replaced_atomically
 from .study import case_scenario, metric
 
 # the parts of a case's key, each with the reason a case reruns when it changes
@@ -163,33 +164,13 @@ def write_table(rows, path):
     import pyarrow.parquet as pq
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        columns = list(dict.fromkeys(c for r in rows for c in r))  # every row the same columns, in order
-        rows = [{c: r.get(c) for c in columns} for r in sorted(rows, key=lambda r: r["case"])]
-        data = pa.Table.from_pylist(rows)
-        data = data.replace_schema_metadata({**(data.schema.metadata or {}), ROWS_DIGEST: _rows_digest(rows)})
+    columns = list(dict.fromkeys(c for r in rows for c in r))  # every row the same columns, in order
+    rows = [{c: r.get(c) for c in columns} for r in sorted(rows, key=lambda r: r["case"])]
+    data = pa.Table.from_pylist(rows)
+    data = data.replace_schema_metadata({**(data.schema.metadata or {}), ROWS_DIGEST: _rows_digest(rows)})
+    with replaced_atomically(path) as tmp:
         pq.write_table(data, tmp, write_page_checksum=True)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would make it the only private file of the results
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
-
-
-def _umask():
-    """The process's umask, read without setting it where Linux shows it (Dask's threads create files too)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    umask = os.umask(0o077)
-    os.umask(umask)
-    return umask
 
 
 def connect(scheduler=None, workers=2, dashboard=False, local_directory=None):
