@@ -464,9 +464,22 @@ class Probe:
                                         fmu.fmu_time - before))
         return call
 
+    def _group_call(self, original):
+        """RealGroup's one call (a get or a set of its n values; a set it skips is no call)."""
+        def call(group, function, name, probe=self):
+            before = group.instance.fmu_time
+            try:
+                return original(group, function, name)
+            finally:
+                if probe._step is not None:
+                    probe.calls.append((probe._step, group.instance.name,
+                                        "get_real" if name == "fmi2GetReal" else "set_real", group.n,
+                                        group.instance.fmu_time - before))
+        return call
+
     @contextmanager
     def installed(self):
-        from hydrocosim.fmi2 import FmuInstance
+        from hydrocosim.fmi2 import FmuInstance, RealGroup
         from hydrocosim.master.execution import Execution
         with ExitStack() as stack:
             stack.enter_context(_patched(Execution, "advance", self._advance))
@@ -474,6 +487,7 @@ class Probe:
             if self.calls is not None:
                 for kind in CALLS:
                     stack.enter_context(_patched(FmuInstance, kind, lambda f, k=kind: self._call(f, k)))
+                stack.enter_context(_patched(RealGroup, "_call", self._group_call))
             yield self
 
     def stepping(self, run=-1):

@@ -237,6 +237,7 @@ static fmi2Status finish(Instance *self, fmi2Status status)
     Instance *self = (Instance *)(c);       \
     if (self == NULL || self->inner == NULL) \
         return fmi2Error;                   \
+    python_runtime_enter_thread();          \
     self->error_logged = 0
 
 /* a call passed through: fn(self->inner, ...) with its status finished */
@@ -269,6 +270,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                                   self->host.stepFinished, self};
     memcpy(&self->mine, &mine, sizeof mine);
     self->logging_on = loggingOn;
+    python_runtime_enter_thread();
     self->inner = api.instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &self->mine, visible,
                                   fmi2True);
     if (self->inner == NULL) {

@@ -41,6 +41,9 @@ typedef void *SaveThread(void);
 typedef void RestoreThread(void *);
 typedef int FinalizeEx(void);
 typedef const char *GetVersion(void);
+typedef int GILStateEnsure(void);
+typedef void *ThisThreadState(void);
+typedef int RunString(const char *);
 
 /* What resources/python_runtime.txt recorded: the build's Python version, libraries and home. */
 typedef struct {
@@ -65,6 +68,7 @@ static struct {
     SaveThread *save;
     RestoreThread *restore;
     FinalizeEx *finalize;
+    RunString *run;
 } interpreter = {.lock = PTHREAD_MUTEX_INITIALIZER, .changed = PTHREAD_COND_INITIALIZER};
 
 static void note(Search *s, const char *format, const char *a, const char *b)
@@ -215,6 +219,10 @@ static void *python_main(void *unused)
 {
     (void)unused;
     interpreter.initialize(0); /* 0: no signal handlers, the host's stay */
+    /* threading's main thread is the one that imports it first, and Py_FinalizeEx (here) waits for it to end
+     * unless it is this one: a host thread, whose Python thread state is kept (python_runtime_enter_thread),
+     * never ends for Python */
+    interpreter.run("import threading");
     void *state = interpreter.save();
     pthread_mutex_lock(&interpreter.lock);
     interpreter.ready = 1;
@@ -241,9 +249,12 @@ static int start(IsInitialized *is_initialized, const char *home, char *error, s
     interpreter.save = (SaveThread *)dlsym(lib, "PyEval_SaveThread");
     interpreter.restore = (RestoreThread *)dlsym(lib, "PyEval_RestoreThread");
     interpreter.finalize = (FinalizeEx *)dlsym(lib, "Py_FinalizeEx");
+    interpreter.run = (RunString *)dlsym(lib, "PyRun_SimpleString");
     dlclose(lib); /* still loaded: opened before with RTLD_GLOBAL, or by the host */
-    if (!interpreter.initialize || !interpreter.save || !interpreter.restore || !interpreter.finalize) {
-        snprintf(error, n, "%s lacks Py_InitializeEx, PyEval_SaveThread, PyEval_RestoreThread or Py_FinalizeEx",
+    if (!interpreter.initialize || !interpreter.save || !interpreter.restore || !interpreter.finalize ||
+        !interpreter.run) {
+        snprintf(error, n, "%s lacks Py_InitializeEx, PyEval_SaveThread, PyEval_RestoreThread, Py_FinalizeEx or "
+                 "PyRun_SimpleString",
                  info.dli_fname);
         return -1;
     }
@@ -349,6 +360,42 @@ int python_runtime_ensure(const char *resources, char *error, size_t n)
     if (is_initialized())
         return 0;
     return start(is_initialized, chosen ? home : NULL, error, n);
+}
+
+/* The Python C API functions a thread's own state needs, from the libpython in the process. */
+static struct {
+    pthread_once_t once;
+    IsInitialized *is_initialized;
+    ThisThreadState *this_state;
+    GILStateEnsure *ensure;
+    SaveThread *save;
+} threads = {.once = PTHREAD_ONCE_INIT};
+
+static void resolve_thread_api(void)
+{
+    threads.is_initialized = (IsInitialized *)dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    threads.this_state = (ThisThreadState *)dlsym(RTLD_DEFAULT, "PyGILState_GetThisThreadState");
+    threads.ensure = (GILStateEnsure *)dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    threads.save = (SaveThread *)dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+}
+
+void python_runtime_enter_thread(void)
+{
+    static __thread int known; /* this thread has a Python thread state: its own, or the one made here */
+    if (known)
+        return;
+    pthread_once(&threads.once, resolve_thread_api);
+    if (!threads.is_initialized || !threads.this_state || !threads.ensure || !threads.save ||
+        !threads.is_initialized())
+        return;
+    /* a host thread without a Python thread state (a C host, libcosim's workers): one made now and kept, its
+     * PyGILState count left at 1; without it every PyGILState_Ensure of pythonfmu's makes one and its Release
+     * deletes it again (about 10 us a call). Py_FinalizeEx clears it with the interpreter. */
+    if (threads.this_state() == NULL) {
+        threads.ensure();
+        threads.save(); /* the GIL released, the state still this thread's */
+    }
+    known = 1;
 }
 
 void python_runtime_stop(void)

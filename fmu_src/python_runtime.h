@@ -9,6 +9,10 @@
  * what was looked for and how to point the FMU to a Python. Not thread-safe: call once, serialized. */
 int python_runtime_ensure(const char *resources, char *error, size_t n);
 
+/* Before a call into Python from a host's thread: a thread without a Python thread state (a C host's, whose
+ * interpreter python_runtime_ensure started on a thread of its own) is given one, kept for its later calls. */
+void python_runtime_enter_thread(void);
+
 /* At process exit: finalize an interpreter that python_runtime_ensure started (nothing otherwise). */
 void python_runtime_stop(void);
 

@@ -265,6 +265,21 @@ def test_200_steps_after_the_first_error_each_refused_at_once(host, cylinder, tm
     assert done.stderr.count("doStep refused: the instance is in error since t = 0 s") == 200
 
 
+@pytest.mark.skipif(shutil.which("strace") is None, reason="strace is not on PATH")
+def test_a_c_host_thread_keeps_one_python_thread_state(host, cylinder, tmp_path):
+    """The host's thread gets a Python thread state once, not one per call: pythonfmu's PyGILState_Ensure on a
+    thread without one makes one (its frame stack a fresh mmap) and its Release deletes it (munmap). 300 steps
+    of 1 doStep and 20 fmi2GetReal: about 6300 munmap calls without the kept state, a few dozen with it."""
+    vr = cylinder["vr"]
+    trace = tmp_path / "strace.txt"
+    done = run_host(host, cylinder, HELD, ["p1"] * 20, tmp_path,
+                    wrap=("strace", "-f", "-c", "-e", "trace=munmap", "-o", str(trace)))
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert len(parse(done.stdout)) == N_STEPS and vr["p1"] is not None
+    calls = [int(line.split()[3]) for line in trace.read_text().splitlines() if line.rstrip().endswith("munmap")]
+    assert calls and calls[0] < N_STEPS, trace.read_text()
+
+
 def test_c_host_reports_an_inconsistent_start(host, cylinder, tmp_path):
     """V1 = 1e-6 makes the piston chamber volume negative at q = 1.396: fmi2ExitInitializationMode returns
     fmi2Error with the cause; the host says so and exits non-zero without crashing."""

@@ -147,7 +147,13 @@ class FmuInstance:
         self._timed(self._fmu.exitInitializationMode)
 
     def do_step(self, t, h):
-        self._timed(self._fmu.doStep, t, h)
+        """fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = fmi2True) straight through ctypes (fmpy's doStep
+        adds two Python calls); statuses, messages and the clock as every other call."""
+        t0, logged = time.perf_counter(), len(self.messages)
+        status = self._fmu._functions["fmi2DoStep"](self._fmu.component, t, h, 1)
+        self.fmu_time += time.perf_counter() - t0
+        if status > 1:  # above fmi2Warning, as fmpy's own calls raise
+            raise FmuCallError(self.name, "fmi2DoStep", status, [m for s, m in self.messages[logged:] if s != "OK"])
 
     def get_state(self):
         return self._timed(self._fmu.getFMUstate)

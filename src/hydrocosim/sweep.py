@@ -112,6 +112,8 @@ def run_case(scenario, index, values, metrics, bundle, root=None):
     t0 = time.perf_counter()
     try:
         sc = case_scenario(scenario, values)
+        # a case keeps its metrics only: what no metric reads is neither got from the FMUs nor computed in them
+        sc.record = list(dict.fromkeys(tuple(spec["variable"].split(".", 1)) for spec in metrics.values()))
         loaded = _archives(files, root)
         fmus = {name: loaded[placement[name]][0] for name in sc.instances}
         results = co_simulate(sc, fmus, archives={path: archive for path, archive in loaded.values()},
