@@ -58,6 +58,19 @@ def test_study_cases_and_metrics(serial):
     assert min(r["dq1"] for r in big) > max(r["dq1"] for r in small)  # a wider valve moves the arm further
 
 
+def test_a_case_recording_its_metrics_only_gives_the_metrics_of_the_full_run(serial, fmu_dir):
+    """A case records only what its metrics read; every metric of the last case is the same, bit for bit, as
+    from the scenario's full recording (every output got and computed each step)."""
+    from hydrocosim.build import fmu_paths
+    from hydrocosim.master import co_simulate
+    from hydrocosim.study import case_scenario
+    path, st, rows = serial
+    sc = case_scenario(load_scenario(path), st.cases[-1])
+    assert len(sc.record) > len(st.metrics)
+    full = co_simulate(sc, fmu_paths(sc, fmu_dir), notify=lambda message: None)
+    assert all(rows[-1][name] == metric(full, spec) for name, spec in st.metrics.items())
+
+
 def test_metric_reductions():
     class R:
         time = np.linspace(0.0, 1.0, 11)
