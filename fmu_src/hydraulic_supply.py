@@ -52,6 +52,7 @@ class HydraulicSupply(Slave):
         v["p_s"], v["eps"], v["Q_pump"], v["Q_relief"] = p, eps, qp, qr
         v["Q_consumers"] = sum(v[name] for name in self.names["Q"])
         v["P_pump"] = (p - v["p_tank"]) * qp
+        v["P_shaft"], v["power_limited"] = sup.shaft_power(p, eps, par), sup.power_limited(p, par, p_load)
         v.update(zip(sup.STATE[1:], y[1:]))
         v["V_stored"], v["E_stored"] = y[0], sup.stored_energy(p, par)
         v["C_s"], v["G_s"] = sup.compliance(p, par), sup.regulation_conductance(p, par, p_load)

@@ -92,6 +92,54 @@ def test_load_sensing_pump_holds_the_margin_above_the_highest_load(supply_fmu):
     assert out["Q_relief"] == 0.0
 
 
+@pytest.mark.parametrize("pump", [{"pump": 1}, {"pump": 2}, {"pump": 2, "load_sensing": 1}],
+                         ids=["fixed", "pressure-compensated", "load sensing"])
+def test_the_power_limit_holds_the_shaft_power_whatever_the_pump(supply_fmu, pump):
+    """A laminar consumer Q = g (p_s - 0.2 MPa) on a pump whose drive allows 150 W: at the steady state the shaft
+    power (p_s - p_t) Q_pump / (eta_v eta_hm) is the limit, so p_s solves P eta_v eta_hm / (p_s - p_t) = g (p_s -
+    0.2 MPa) (S3b), below the compensator's 1.4 MPa and the load-sensing setting (0.9 MPa + margin), and the limit
+    is reported; without a limit the same pump delivers more and reports none."""
+    g, p_load, limit, eta_hm = 2e-10, 2e5, 150.0, 0.9
+    par = dict(pump, P_limit=limit, eta_hm=eta_hm, p0=4e5)
+
+    def consumer(p):
+        return {"Q[1]": g * (p - p_load), "G[1]": g, "p_LS[1]": 9e5}
+    names = ("p_s", "Q_pump", "P_pump", "P_shaft", "power_limited", "eps", "V_pump", "V_relief", "V_consumers",
+             "V_stored")
+    with Single(supply_fmu, par) as fmu, Single(supply_fmu, dict(par, P_limit=0.0)) as free:
+        for _ in range(1000):
+            for unit in (fmu, free):
+                unit.set(consumer(unit.get("p_s")))
+                unit.step(1e-3)
+            assert fmu.get("P_shaft") <= limit * (1.0 + 1e-12)
+        out, unlimited = dict(zip(names, fmu.get(*names))), dict(zip(names, free.get(*names)))
+    p_t, eta_v = 1e5, DEFAULTS["eta_v"]
+    p_closed = brentq(lambda p: limit * eta_v * eta_hm / (p - p_t) - g * (p - p_load), 2.1e5, 1.4e6, xtol=1e-6)
+    assert abs(out["p_s"] - p_closed) < 1e-3, (out["p_s"], p_closed)  # Pa; measured: equal
+    assert out["P_shaft"] == pytest.approx(limit, rel=1e-12) and out["power_limited"] == 1.0
+    assert out["P_pump"] == pytest.approx(limit * eta_v * eta_hm, rel=1e-12)
+    assert 0.0 < out["eps"] < 1.0
+    balance = out["V_pump"] - out["V_relief"] - out["V_consumers"] - out["V_stored"]
+    assert abs(balance) < 1e-12 * out["V_pump"], balance
+    # unlimited: the pump delivers what its own controls allow, more power than the limit, none reported
+    assert unlimited["power_limited"] == 0.0 and unlimited["P_shaft"] > 1.5 * limit
+    assert unlimited["P_shaft"] == pytest.approx(unlimited["P_pump"] / (eta_v * eta_hm), rel=1e-12)
+
+
+@pytest.mark.parametrize("start", [(9e5, 3e5), (3e5, 9e5)], ids=["p1 higher", "p2 higher"])
+def test_an_underlapped_spool_senses_the_higher_of_the_chambers_it_feeds(fmu_dir, start):
+    """An underlapped spool at its centre opens both supply edges: its load-sensing pressure is the higher of the
+    two chamber pressures, whichever chamber holds it (the highest load the pump must exceed)."""
+    path = build_fmu("HydraulicCylinder", None, fmu_dir)
+    par = {"overlap": -2e-7, "p1_0": start[0], "p2_0": start[1], "Q_rated": 2.5e-4, "u_rated": 1e-5, "dp_rated": 1e6}
+    with Single(path, par) as cyl:
+        cyl.set({"u": 0.0, "q": 1.396, "qd": 0.0})
+        for _ in range(5):
+            cyl.step(1e-3)
+            p1, p2, p_ls = cyl.get("p1", "p2", "p_LS")
+            assert abs(p1 - p2) > 1e4 and p_ls == max(p1, p2), (p1, p2, p_ls)
+
+
 def test_two_consumers_at_saturation_share_the_flow_as_the_orifices_say(supply_fmu):
     """A fixed pump feeding two valves whose openings would pass more than it delivers: the supply pressure falls
     to where the two supply edges' orifice flows c x sqrt(p_s - p_k) add up to the pump's flow (closed form

@@ -27,6 +27,10 @@ def _pump_variables():
         Var("load_sensing", par, "1", "1: load sensing (pump = 2): the supply held at the highest load pressure "
             "plus the margin", 0, type="Integer", check=SWITCH),
         Var("margin", par, "Pa", "load-sensing margin above the highest load pressure", 3e5, check=NONNEGATIVE),
+        Var("P_limit", par, "W", "the drive's power limit on the pump's shaft: the displacement (for a fixed pump, "
+            "the speed the engine droops to) falls to hold it (0: none)", 0.0, check=NONNEGATIVE),
+        Var("eta_hm", par, "1", "hydro-mechanical efficiency of the pump: shaft power = (p_s - p_tank) Q_pump / "
+            "(eta_v eta_hm)", 0.9, check=ETA_RANGE),
     ]
 
 
@@ -72,6 +76,8 @@ def _output_variables(n):
             depends=tuple(f"Q[{k}]" for k in range(1, n + 1))),
         Var("eps", out, "1", "pump displacement fraction (1: full displacement)", depends=loads),
         Var("P_pump", out, "W", "hydraulic power of the pump, (p_s - p_tank) Q_pump", depends=loads),
+        Var("P_shaft", out, "W", "the pump's shaft power, P_pump / (eta_v eta_hm): at most P_limit", depends=loads),
+        Var("power_limited", out, "1", "1 where the power limit sets the displacement, else 0", depends=loads),
         Var("E_pump", out, "J", "energy the pump delivered since the start, the integral of P_pump"),
         Var("E_relief", out, "J", "energy the relief valve burned since the start, (p_s - p_tank) Q_relief"),
         Var("E_consumers", out, "J", "energy delivered to the consumers since the start, (p_s - p_tank) Q_consumers"),

@@ -26,26 +26,63 @@ def compensator_slope(p, p_set, band):
     return -1.0 / band if p_set < p < p_set + band else 0.0
 
 
-def displacement_fraction(p, par, p_load):
-    """(S2, S3) eps: 1 for a fixed pump; else the pressure compensator's, or with load sensing the lesser of it
-    and the load-sensing control's, which is set at the highest load pressure plus the margin."""
-    if par["pump"] == FIXED:
+def power_fraction(p, par):
+    """(S3b) The largest displacement fraction the drive's power allows, P_limit eta_hm / ((p - p_t) D n): the shaft
+    power (p - p_t) eps D n / eta_hm held at P_limit; 1 without a limit (P_limit = 0) or where it allows more."""
+    dp = p - par["p_tank"]
+    if par["P_limit"] <= 0.0 or dp <= 0.0:
         return 1.0
-    eps = compensator_fraction(p, par["p_comp"], par["dp_band"])
-    if par["load_sensing"]:
-        eps = min(eps, compensator_fraction(p, p_load + par["margin"], par["dp_band"]))
-    return eps
+    return min(1.0, par["P_limit"] * par["eta_hm"] / (dp * par["D_pump"] * par["n_pump"]))
+
+
+def power_slope(p, par):
+    """d power_fraction/dp: -eps_P / (p - p_t) where the limit holds the displacement below full, else 0."""
+    eps = power_fraction(p, par)
+    return -eps / (p - par["p_tank"]) if eps < 1.0 else 0.0
+
+
+def controls(p, par, p_load):
+    """[(eps, d eps/dp)] of every control that can set the displacement (S2, S3, S3b): the pressure
+    compensator and the load-sensing control of a variable pump, and the power limit of any pump."""
+    out = []
+    if par["pump"] != FIXED:
+        band = par["dp_band"]
+        out.append((compensator_fraction(p, par["p_comp"], band), compensator_slope(p, par["p_comp"], band)))
+        if par["load_sensing"]:
+            p_set = p_load + par["margin"]
+            out.append((compensator_fraction(p, p_set, band), compensator_slope(p, p_set, band)))
+    if par["P_limit"] > 0.0:
+        out.append((power_fraction(p, par), power_slope(p, par)))
+    return out
+
+
+def displacement_fraction(p, par, p_load):
+    """(S2, S3, S3b) eps: the least of the controls' fractions (1 for a fixed pump without a power limit): the
+    pressure compensator, with load sensing the load-sensing control set at the highest load pressure plus the
+    margin, and the drive's power limit."""
+    return min([1.0] + [eps for eps, _ in controls(p, par, p_load)])
 
 
 def displacement_slope(p, par, p_load):
-    """d displacement_fraction/dp (the slope of the control that sets it)."""
-    if par["pump"] == FIXED:
+    """d displacement_fraction/dp (the slope of the control that sets it; the first of equal ones)."""
+    eps, slope = 1.0, 0.0
+    for fraction, d in controls(p, par, p_load):
+        if fraction < eps:
+            eps, slope = fraction, d
+    return slope
+
+
+def power_limited(p, par, p_load):
+    """1.0 where the power limit sets the displacement (it is below full and below every other control), else 0."""
+    found = controls(p, par, p_load)
+    if par["P_limit"] <= 0.0 or found[-1][0] >= 1.0:
         return 0.0
-    band, pc = par["dp_band"], par["p_comp"]
-    if par["load_sensing"] and compensator_fraction(p, p_load + par["margin"], band) < \
-            compensator_fraction(p, pc, band):
-        return compensator_slope(p, p_load + par["margin"], band)
-    return compensator_slope(p, pc, band)
+    return 1.0 if found[-1][0] <= min(eps for eps, _ in found) else 0.0
+
+
+def shaft_power(p, eps, par):
+    """(S3b) The pump's shaft power (p - p_t) eps D n / eta_hm (the hydraulic power over its efficiency eta_v eta_hm)."""
+    return (p - par["p_tank"]) * eps * par["D_pump"] * par["n_pump"] / par["eta_hm"]
 
 
 def pump_flow(eps, par):

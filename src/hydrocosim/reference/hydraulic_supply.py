@@ -44,7 +44,9 @@ class SupplyUnit(Unit):
     def outputs(self, ev):
         p, eps, qp, qr, qc = self.flows(ev)
         out = {"p_s": p, "eps": eps, "Q_pump": qp, "Q_relief": qr, "Q_consumers": qc,
-               "P_pump": (p - self.par["p_tank"]) * qp, "E_stored": sup.stored_energy(p, self.par)}
+               "P_pump": (p - self.par["p_tank"]) * qp, "E_stored": sup.stored_energy(p, self.par),
+               "P_shaft": sup.shaft_power(p, eps, self.par), "power_limited": sup.power_limited(p, self.par,
+                                                                                              self.load(ev))}
         out.update({var: ev.x[i] for var, i in self.state_index.items()})
         return out
 
