@@ -28,6 +28,7 @@ from hydrocosim.scenario import load_scenario  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 FIXED = ROOT / "scenarios" / "excavator_dig_cycle_fixed_pump.toml"
 LOAD_SENSING = ROOT / "scenarios" / "excavator_dig_cycle_load_sensing.toml"
+ACCUMULATOR = ROOT / "scenarios" / "excavator_dig_cycle_accumulator.toml"
 CYLINDERS = ("boom", "stick", "bucket")
 BAND = 3e-3  # rad: the cycle ends when every joint stays this close to its final target (the settled bound of
 #              tests/test_example_scenarios.py)
@@ -144,16 +145,20 @@ def table_row(label, sc, res):
     b = supply_balance(res, sc)
     kj = lambda x: f"{x / 1e3:.0f}"  # noqa: E731
     valves = "/".join(kj(b["consumers"][c]["valve"]) for c in CYLINDERS)
+    stored = np.diff(res["supply.E_stored"])
+    returned = -float(np.sum(stored[stored < 0.0]))  # what the line and the accumulator gave back, in all
     return (f"| {label} | {track} | {peak / 1e6:.1f} | {ps} | {cycle_time(res):.1f} | {kj(b['pump'])} | "
-            f"{kj(b['relief valve'])} | {valves} | {100 * b['residual'] / b['pump']:.3f} |")
+            f"{kj(b['relief valve'])} | {valves} | {kj(returned)} | {100 * b['residual'] / b['pump']:.3f} |")
 
 
 def readme_table(results=None):
     """The README's table; results: {scenario path: results} already run, else both are run here."""
     print("| supply | max abs q - q_ref, rad (boom/arm/bucket) | peak chamber pressure, MPa | p_s, MPa | cycle "
-          "time, s | pump, kJ | relief, kJ | valves, kJ (boom/arm/bucket) | balance residual, % |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for label, path in (("fixed pump", FIXED), ("load sensing", LOAD_SENSING)):
+          "time, s | pump, kJ | relief, kJ | valves, kJ (boom/arm/bucket) | returned by the line and the "
+          "accumulator, kJ | balance residual, % |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for label, path in (("fixed pump", FIXED), ("load sensing", LOAD_SENSING),
+                        ("compensated pump and 40 l accumulator", ACCUMULATOR)):
         sc = load_scenario(path)
         res = (results or {}).get(path) or co_simulate(sc)
         print(table_row(label, sc, res))

@@ -24,6 +24,7 @@ from hydrocosim.scenario import load_scenario
 
 FIXED = ROOT / "scenarios" / "excavator_dig_cycle_fixed_pump.toml"
 LOAD_SENSING = ROOT / "scenarios" / "excavator_dig_cycle_load_sensing.toml"
+ACCUMULATOR = ROOT / "scenarios" / "excavator_dig_cycle_accumulator.toml"
 DEFAULTS = {"D_pump": 1e-5, "n_pump": 25.0, "eta_v": 0.95, "G_relief": 1e-8, "p_relief": 1.5e6}
 
 
@@ -256,6 +257,31 @@ def test_co_simulation_agrees_with_the_monolithic_reference_to_first_order(fmu_d
     assert np.ptp(ref["supply.p_s"]) > 2e7  # the span saw the supply fall from the relief pressure
     coarse = joint_error(co_simulate(load_scenario(FIXED, stop_time=1.6, step=2e-3), fmu_dir=fmu_dir), ref)
     assert 1.7 < coarse / dq < 2.4, (coarse, dq)  # first order: measured 2.02 (0.5 ms: 1.98; docs/supply.md)
+
+
+def test_the_accumulator_covers_the_peak_demand_as_the_reference_says(fmu_dir):
+    """The excavator on a pressure-compensated pump with a 40 l accumulator, 0-3 s: the valves draw up to twice
+    the pump's flow and the accumulator gives the difference (its stored energy falls, the supply pressure with
+    it, from the compensator's 28 MPa), the co-simulation at 1 ms against the reference with the accumulator in
+    its ODE; the balance of energy and fluid closes."""
+    sc = load_scenario(ACCUMULATOR, stop_time=3.0)
+    res, ref = co_simulate(sc, fmu_dir=fmu_dir), solve_reference(sc)
+    deficit = res["supply.Q_consumers"] - res["supply.Q_pump"]
+    assert deficit.max() > 3e-3  # m3/s beyond the pump's 3.7e-3; measured 3.7e-3 (445 L/min drawn)
+    released = res["supply.E_stored"][0] - res["supply.E_stored"].min()
+    assert released > 5e4 and ref["supply.p_s"].min() < 2.6e7  # J, Pa; measured 7.5e4 J, 24.1 MPa
+    assert float(np.max(res["supply.Q_relief"])) == 0.0  # the compensator, not the relief, holds 28 MPa
+    dq = joint_error(res, ref)
+    dps = float(np.max(np.abs(res["supply.p_s"] - ref["supply.p_s"])))
+    dp = max(float(np.max(np.abs(res[f"{c}.{x}"] - ref[f"{c}.{x}"]))) for c in ("boom", "stick", "bucket")
+             for x in ("p1", "p2"))
+    assert dq < 8e-4, dq  # rad; measured 4.3e-4 (the fixed pump over 0-1.6 s: 2.6e-4)
+    assert dps < 200.0, dps  # Pa; measured 59: the accumulator's compliance makes p_s slow
+    assert dp < 9e4, dp  # Pa; measured 4.4e4
+    b = supply_balance(res, sc)
+    assert abs(b["residual"]) < 1e-3 * b["pump"], b  # measured 0.054 % of the pump's energy
+    fluid = res["supply.V_pump"] - res["supply.V_relief"] - res["supply.V_consumers"] - res["supply.V_stored"]
+    assert np.max(np.abs(fluid)) < 1e-12 * res["supply.V_pump"][-1]
 
 
 def test_an_export_connects_the_consumers_conductances_to_the_supply(tmp_path):
