@@ -27,26 +27,41 @@ def seed_reference():
 
 
 @pytest.fixture(scope="session")
-def example_run(tmp_path_factory, fmu_dir):
+def example_run(tmp_path_factory, fmu_dir, request):
     """run(name) -> (scenario, results, output folder, what the CLI printed on stdout and stderr): each shipped
-    scenario run through the CLI, with its plots, once per session."""
+    scenario run through the CLI, with its plots, once per session: under xdist, the first worker to ask runs it
+    (the others wait on its lock) into a folder the session's workers share."""
     import contextlib
+    import fcntl
     import io
 
     from hydrocosim.cli import main
     from hydrocosim.results import read_csv
     from hydrocosim.scenario import load_scenario
+    worker = hasattr(request.config, "workerinput")  # an xdist worker: its basetemp's parent is the session's
+    shared = (tmp_path_factory.getbasetemp().parent if worker else tmp_path_factory.getbasetemp()) / "example_runs"
+    shared.mkdir(exist_ok=True)
     runs = {}
 
     def run(name):
         if name not in runs:
             path = ROOT / "scenarios" / name
-            out = tmp_path_factory.mktemp(name.split(".")[0])
-            stdout, stderr = io.StringIO(), io.StringIO()
-            with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
-                code = main(["run", str(path), "--out", str(out), "--no-progress", "--fmu-dir", str(fmu_dir)])
-            assert code == 0, stderr.getvalue()
-            runs[name] = load_scenario(path), read_csv(out / "results.csv"), out, stdout.getvalue(), stderr.getvalue()
+            out = shared / name.split(".")[0]
+            with open(shared / f"{name}.lock", "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                if not (out / "done").exists():
+                    shutil.rmtree(out, ignore_errors=True)
+                    out.mkdir()
+                    stdout, stderr = io.StringIO(), io.StringIO()
+                    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+                        code = main(["run", str(path), "--out", str(out), "--no-progress", "--fmu-dir",
+                                     str(fmu_dir)])
+                    assert code == 0, stderr.getvalue()
+                    (out / "stdout.txt").write_text(stdout.getvalue())
+                    (out / "stderr.txt").write_text(stderr.getvalue())
+                    (out / "done").touch()
+            runs[name] = (load_scenario(path), read_csv(out / "results.csv"), out, (out / "stdout.txt").read_text(),
+                          (out / "stderr.txt").read_text())
         return runs[name]
     return run
 
