@@ -466,10 +466,10 @@ class Probe:
 
     def _group_call(self, original):
         """RealGroup's one call (a get or a set of its n values; a set it skips is no call)."""
-        def call(group, function, name, probe=self):
+        def call(group, name, probe=self):
             before = group.instance.fmu_time
             try:
-                return original(group, function, name)
+                return original(group, name)
             finally:
                 if probe._step is not None:
                     probe.calls.append((probe._step, group.instance.name,

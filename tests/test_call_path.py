@@ -75,7 +75,7 @@ def test_the_exported_plan_sets_each_unit_once_a_step(fmu_dir, monkeypatch):
     20)."""
     calls = []
     original = RealGroup._call
-    monkeypatch.setattr(RealGroup, "_call", lambda self, f, name: (calls.append(name), original(self, f, name))[1])
+    monkeypatch.setattr(RealGroup, "_call", lambda self, name: (calls.append(name), original(self, name))[1])
     counts = []
     for stop in (0.02, 0.04):
         sc = load_scenario(SEED, stop_time=stop, algorithm="jacobi", extrapolation=0, propagation="after-step")

@@ -146,14 +146,18 @@ class FmuInstance:
     def exit_initialization(self):
         self._timed(self._fmu.exitInitializationMode)
 
-    def do_step(self, t, h):
-        """fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = fmi2True) straight through ctypes (fmpy's doStep
-        adds two Python calls); statuses, messages and the clock as every other call."""
+    def call(self, name, *args):
+        """The FMI function `name` straight through ctypes on this instance's component (fmpy's wrappers add
+        Python calls and conversions); its status, messages and the clock as every other call."""
         t0, logged = time.perf_counter(), len(self.messages)
-        status = self._fmu._functions["fmi2DoStep"](self._fmu.component, t, h, 1)
+        status = self._fmu._functions[name](self._fmu.component, *args)
         self.fmu_time += time.perf_counter() - t0
         if status > 1:  # above fmi2Warning, as fmpy's own calls raise
-            raise FmuCallError(self.name, "fmi2DoStep", status, [m for s, m in self.messages[logged:] if s != "OK"])
+            raise FmuCallError(self.name, name, status, [m for s, m in self.messages[logged:] if s != "OK"])
+
+    def do_step(self, t, h):
+        """fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = fmi2True)."""
+        self.call("fmi2DoStep", t, h, 1)
 
     def get_state(self):
         return self._timed(self._fmu.getFMUstate)
@@ -199,22 +203,15 @@ class RealGroup:
         self._vrs = (fmi2ValueReference * self.n)(*vrs)
         self._buffer = (fmi2Real * self.n)()
         self.values = np.frombuffer(self._buffer, dtype=np.float64)
-        functions = instance._fmu._functions
-        self._get, self._set = functions["fmi2GetReal"], functions["fmi2SetReal"]
         self._last = None  # the bytes of the values this group set last: -0.0 is not 0.0, NaN is itself
         self._set_at = None  # instance.inputs_changed when this group last set them
 
-    def _call(self, function, name):
-        fmu = self.instance
-        t0, logged = time.perf_counter(), len(fmu.messages)
-        status = function(fmu._fmu.component, self._vrs, self.n, self._buffer)
-        fmu.fmu_time += time.perf_counter() - t0
-        if status > 1:  # above fmi2Warning, as fmpy's own calls raise
-            raise FmuCallError(fmu.name, name, status, [m for s, m in fmu.messages[logged:] if s != "OK"])
+    def _call(self, name):
+        self.instance.call(name, self._vrs, self.n, self._buffer)
 
     def get(self):
         """The values now (the view of the buffer, valid until the next get)."""
-        self._call(self._get, "fmi2GetReal")
+        self._call("fmi2GetReal")
         return self.values
 
     def set(self, values):
@@ -225,6 +222,6 @@ class RealGroup:
             return
         self._set_at = None
         self.values[:] = new
-        self._call(self._set, "fmi2SetReal")
+        self._call("fmi2SetReal")
         fmu.inputs_changed += 1
         self._set_at, self._last = fmu.inputs_changed, data

@@ -74,10 +74,8 @@ def displacement_slope(p, par, p_load):
 
 def power_limited(p, par, p_load):
     """1.0 where the power limit sets the displacement (it is below full and below every other control), else 0."""
-    found = controls(p, par, p_load)
-    if par["P_limit"] <= 0.0 or found[-1][0] >= 1.0:
-        return 0.0
-    return 1.0 if found[-1][0] <= min(eps for eps, _ in found) else 0.0
+    eps_p = power_fraction(p, par)
+    return 1.0 if eps_p < 1.0 and eps_p <= displacement_fraction(p, par, p_load) else 0.0
 
 
 def shaft_power(p, eps, par):
