@@ -192,7 +192,9 @@ def test_the_table_gets_the_mode_the_umask_gives_every_file(tmp_path, mask, mode
 def test_an_interrupted_sweep_says_how_many_cases_are_saved(tmp_path, fmu_dir, sig, group, workers, code):
     """It said "no results written" although the finished cases were saved, and Ctrl-C to the process group
     printed 56-122 lines of Dask tracebacks; each worker left its folder in the temporary directory."""
-    proc, table, tmp = start_sweep(tmp_path, fmu_dir, cases=8, stop=0.2, workers=workers)
+    # cases long enough that the signal finds the sweep still running on a loaded machine (at 0.2 s the 7 cases
+    # left took under a second, and a sweep sharing the cores with another suite had finished them)
+    proc, table, tmp = start_sweep(tmp_path, fmu_dir, cases=8, stop=0.6, workers=workers)
     workers = worker_processes(proc)
     (os.killpg if group else os.kill)(proc.pid, sig)
     _, err = proc.communicate(timeout=60)
