@@ -5,7 +5,7 @@ the energy residual at the supply bonds (p_s Q_supply across the cut), and the O
 against this project's master on the same plan, with and without the conductance connections.
 
 python benchmarks/verify_supply.py [--quick | --table]   (prints the tables; --quick: the order and stability
-only; --table: the README's table of both excavator scenarios, run in full)
+only; --table: the README's table of the excavator's supply scenarios, run in full)
 """
 import dataclasses
 import math
@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FIXED = ROOT / "scenarios" / "excavator_dig_cycle_fixed_pump.toml"
 LOAD_SENSING = ROOT / "scenarios" / "excavator_dig_cycle_load_sensing.toml"
 ACCUMULATOR = ROOT / "scenarios" / "excavator_dig_cycle_accumulator.toml"
+FLOW_SHARING = ROOT / "scenarios" / "excavator_dig_cycle_flow_sharing.toml"
 CYLINDERS = ("boom", "stick", "bucket")
 BAND = 3e-3  # rad: the cycle ends when every joint stays this close to its final target (the settled bound of
 #              tests/test_example_scenarios.py)
@@ -158,6 +159,7 @@ def readme_table(results=None):
           "accumulator, kJ | balance residual, % |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for label, path in (("fixed pump", FIXED), ("load sensing", LOAD_SENSING),
+                        ("load sensing with flow sharing", FLOW_SHARING),
                         ("compensated pump and 40 l accumulator", ACCUMULATOR)):
         sc = load_scenario(path)
         res = (results or {}).get(path) or co_simulate(sc)

@@ -137,7 +137,7 @@ class HydraulicCylinder(Slave):
     def use_supply(self):
         """The supply pressure in force in the chambers' valve; returns it."""
         ps = self.supply_pressure()
-        self.chambers.supply(ps)
+        self.chambers.supply(ps, self.v["p_LS_max"])
         return ps
 
     def supply_port_outputs(self, ps, conductances, moduli, vols):
@@ -191,6 +191,8 @@ class HydraulicCylinder(Slave):
         v = self.v
         if v["p_s"] < 0.0:
             return f"input p_s = {v['p_s']:.6g} Pa is negative: a supply pressure, or 0 (unconnected: p_supply)"
+        if v["p_LS_max"] < 0.0:
+            return f"input p_LS_max = {v['p_LS_max']:.6g} Pa is negative: a load pressure, or 0 (unconnected)"
         self.use_supply()
         q, qd = self.joint()
         try:

@@ -56,6 +56,7 @@ class HydraulicSupply(Slave):
         v.update(zip(sup.STATE[1:], y[1:]))
         v["V_stored"], v["E_stored"] = y[0], sup.stored_energy(p, par)
         v["C_s"], v["G_s"] = sup.compliance(p, par), sup.regulation_conductance(p, par, p_load)
+        v["p_LS_max"] = p_load
 
     def advance(self, current_time, step_size):
         v, par = self.v, self.par

@@ -181,6 +181,8 @@ def variants():
     yield "all, transition from Re_crit, instantaneous valve", dict(EVERYTHING, valve_order=0, Re_crit=50.0,
                                                                     p_transition=0.0, Q_rated=0.0)
     yield "all, isothermal air, no hose", dict(EVERYTHING, kappa=1.0, E_line=0.0)
+    # the compensators meter to the highest load pressure: chambers below it see no supply edge in the Jacobian
+    yield "all, flow sharing", dict(EVERYTHING, flow_sharing=1, p_LS_max=9e5)
 
 
 def states(rng, par, n):
@@ -195,6 +197,7 @@ def states(rng, par, n):
         raw = spool[0] if spool else u
         kinks = [abs(abs(x) - abs(par["overlap"])) > 2e-9, par["u_sat"] <= 0 or abs(abs(raw) - par["u_sat"]) > 2e-9]
         kinks += [abs(pi - c) > 1e3 for pi in p for c in (par["p_relief1"], par["p_relief2"], par["p_vapor"])]
+        kinks += [not par["flow_sharing"] or abs(pi - par["p_LS_max"]) > 1e3 for pi in p]
         if all(kinks):
             count += 1
             yield p, rng.uniform(-0.02, 0.02), rng.uniform(-0.05, 0.05), spool, u

@@ -8,13 +8,15 @@ import pytest
 CASES = [("excavator_dig_cycle.toml", (0.015, 0.03, 0.06)), ("forestry_crane_lift.toml", (0.04, 0.02, 0.015))]
 IDS = [c[0].split(".")[0] for c in CASES]
 # the settled behaviour also on a flow-limited pump (docs/supply.md): the same arm and controller, 14 s runs
-SETTLING = [c[0] for c in CASES] + ["excavator_dig_cycle_fixed_pump.toml", "excavator_dig_cycle_load_sensing.toml"]
+SETTLING = [c[0] for c in CASES] + [f"excavator_dig_cycle_{supply}.toml" for supply in
+                                    ("fixed_pump", "load_sensing", "flow_sharing", "accumulator")]
 
 # After the last move (the trajectory's second-to-last point: 9.5 s and 8.5 s; the runs end 1.5 s later), over
 # the last second of the run. Measured in both scenarios, with the bound and its margin:
 SETTLED_ERROR = 3e-3       # rad, |q - q_ref|: measured at most 1.7e-3 (the overlap's band overlap / Kp, 1.3 to
 #                            1.8 mrad, where the valve closes; the slew 0.75e-3 and still closing in on its target;
-#                            on the load-sensing pump 2.0e-3, the arm)
+#                            on the load-sensing pump 2.0e-3, the arm; with flow sharing 2.7e-3, the arm still
+#                            closing in from its lag)
 SETTLED_PRESSURE_PTP = 2e5  # Pa, each chamber's peak-to-peak: measured at most 0.067 MPa (the slew, its pressures
 #                            still easing as its integrator closes in); 1 % of the 20 MPa supply. Before this tuning
 #                            the crane's slew switched between 0.5 and 20 MPa at about 1 Hz (19.5 MPa peak-to-peak),

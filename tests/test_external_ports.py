@@ -75,7 +75,7 @@ def external_seed(tmp_path, fmu_dir, ports="table"):
                                     f'[instances.G1]\nfmu = "{fmu.name}"')
     text = text.replace('["program.channel[1]", "G1.valve"]', '["program.u[1]", "G1.opening"]') if ports == "osp" \
         else text
-    text += "\n[instances.G1.inputs]\np_s = 0.0\n" + (PORTS_TABLE if ports == "table" else "")
+    text += "\n[instances.G1.inputs]\np_s = 0.0\np_LS_max = 0.0\n" + (PORTS_TABLE if ports == "table" else "")
     path = tmp_path / "seed_external.toml"
     path.write_text(text)
     return path

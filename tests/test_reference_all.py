@@ -298,7 +298,7 @@ def test_an_external_fmu_is_refused_naming_the_instance(tmp_path, fmu_dir):
     text = (ROOT / "scenarios" / "cylinder_bench.toml").read_text()
     text = text.replace('[instances.G]\nmodel = "HydraulicCylinder"\ninputs = { q = 1.396, qd = 0.0 }',
                         f'[instances.G]\nfmu = "{fmu_dir / "HydraulicCylinder.fmu"}"\n'
-                        'inputs = { q = 1.396, qd = 0.0, Minv = 0.0, qdd_free = 0.0, p_s = 0.0 }')
+                        'inputs = { q = 1.396, qd = 0.0, Minv = 0.0, qdd_free = 0.0, p_s = 0.0, p_LS_max = 0.0 }')
     text = text.replace('["valve.channel[1]", "G.valve"]', '["valve.u[1]", "G.u"]')  # an FMU file has no ports
     assert "fmu = " in text
     path = tmp_path / "external.toml"

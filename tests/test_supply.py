@@ -147,7 +147,8 @@ def test_two_consumers_at_saturation_share_the_flow_as_the_orifices_say(supply_f
     below the relief); the valve on the higher load gets less."""
     # the excavator's valves (150 l/min at 1 MPa per edge), the turbulent law unregularized (p_transition 0)
     par = {"rho": 850.0, "mu": 0.7, "Q_rated": 2.5e-3, "u_rated": 1e-4, "dp_rated": 1e6, "overlap": 0.0,
-           "p_transition": 0.0, "p_tank": 1e5, "check_valve": 1, "Re_crit": 0.0}
+           "p_transition": 0.0, "p_tank": 1e5, "check_valve": 1, "Re_crit": 0.0,
+           "flow_sharing": 0}
     loads, openings = (4e5, 8e5), (1e-5, 1.5e-5)
     c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
     flows = {}

@@ -31,7 +31,8 @@ PORT_GROUPS = {ROTATIONAL: ("AngularMechanicalPort", (("Torque", "torque"), ("An
 # the group of every other role that is a quantity OSP-IS has; the rest (interface models, parameters) are Generic
 ROLE_TYPES = {"angle": "AngularDisplacement", "measured_angle": "AngularDisplacement",
               "target_angle": "AngularDisplacement", "measured_rate": "AngularVelocity",
-              "target_rate": "AngularVelocity", "load_pressure": "Pressure"}
+              "target_rate": "AngularVelocity", "load_pressure": "Pressure",
+              "max_load_pressure": "Pressure"}
 OSP_PORTS = {group: (kind, dict(inner)) for kind, (group, inner) in PORT_GROUPS.items()}
 ROLE_GROUPS = {"Generic", *ROLE_TYPES.values()}  # the types a <port>.<role> group may have
 SIGNAL_ROLES = {entry[0] for entry in ROLES[SIGNAL]}

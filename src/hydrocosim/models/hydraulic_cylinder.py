@@ -12,9 +12,9 @@ MU_RANGE = (lambda v: v > 0, 1.0, "a number in (0, 1]")
 
 
 # the cylinder parameters that switch an effect beyond the paper on when not 0 (the others are coefficients)
-SWITCHES = ("end_stops", "V_dead", "b_visc", "F_coulomb", "F_static", "G_int", "G_ext1", "G_ext2",
-                     "V_line1", "V_line2", "E_line", "air_fraction", "p_relief1", "p_relief2", "cavitation",
-                     "p_transition", "Re_crit", "valve_order", "u_sat", "overlap", "Q_rated", "check_valve")
+SWITCHES = ("end_stops", "V_dead", "b_visc", "F_coulomb", "F_static", "G_int", "G_ext1", "G_ext2", "V_line1",
+            "V_line2", "E_line", "air_fraction", "p_relief1", "p_relief2", "cavitation", "p_transition", "Re_crit",
+            "valve_order", "u_sat", "overlap", "Q_rated", "check_valve", "flow_sharing")
 
 
 def feature_variables():
@@ -176,7 +176,7 @@ def ports(size=None):
              torque_rate="dQ_dt", compliance="Minv", free_acceleration="qdd_free",
              origin=("L[1]", "L[2]", "L[3]"), orientation=("rpy[1]", "rpy[2]", "rpy[3]")),
         port("supply", HYDRAULIC, FLOW_SIDE, pressure="p_s", flow="Q_supply", conductance="dQs_dps",
-             load_pressure="p_LS"),
+             load_pressure="p_LS", max_load_pressure="p_LS_max"),
         signal("valve", opening="u"),
     ]
 
@@ -187,16 +187,22 @@ def supply_port_variables():
     throttling loss (outputs in the default record where p_s is connected)."""
     edge = {"P1": "supply to piston chamber", "1T": "piston chamber to tank", "P2": "supply to rod chamber",
             "2T": "rod chamber to tank"}
-    port = dict(record_with="p_s", depends=("u", "p_s"))
+    port = dict(record_with="p_s", depends=("u", "p_s", "p_LS_max"))
     return [
         Var("check_valve", "parameter", "1", "1: load-holding check valves in the supply edges: no flow from a "
             "chamber back into the supply", 0, type="Integer", check=SWITCH),
+        Var("flow_sharing", "parameter", "1", "1: a pressure compensator after each supply edge (post-compensated "
+            "load sensing, LUDV): the edge meters to p_LS_max where it is above the chamber's pressure, so that "
+            "a saturated pump's flow is shared in proportion to the openings", 0, type="Integer", check=SWITCH),
         Var("p_s", "input", "Pa", "supply pressure from a HydraulicSupply (0, unconnected: the parameter p_supply)",
+            check=NONNEGATIVE, optional=True),
+        Var("p_LS_max", "input", "Pa", "the highest load-sensing pressure of the supply's consumers, which the "
+            "compensators of flow sharing read (unconnected 0: each edge meters to its chamber)",
             check=NONNEGATIVE, optional=True),
         Var("Q_supply", "output", "m3/s", "flow drawn from the supply port", **port),
         Var("Q_tank", "output", "m3/s", "flow returned through the tank port", **port),
         Var("p_LS", "output", "Pa", "load-sensing pressure: the chamber the valve feeds from supply, p_tank when "
-            "closed", **port),
+            "closed", **dict(port, depends=("u",))),
         Var("dQs_dps", "output", "m3/(s.Pa)", "interface conductance dQ_supply/dp_s, as far as the fed chamber "
             "lets it act within a step", **port),
     ] + [Var(f"P_loss_{e}", "output", "W", f"throttling loss of the valve edge {text}, dp q", **port)

@@ -86,6 +86,8 @@ def _output_variables(n):
         Var("V_relief", out, "m3", "volume the relief valve passed since the start"),
         Var("V_consumers", out, "m3", "volume the consumers drew since the start"),
         Var("V_stored", out, "m3", "fluid stored in the line and the accumulator since the start"),
+        Var("p_LS_max", out, "Pa", "the highest load-sensing pressure of the consumers (p_tank at the least): "
+            "what the load-sensing control and the consumers' flow-sharing compensators read", depends=loads),
         Var("C_s", out, "m3/Pa", "compliance of the supply dV/dp_s: the line's V_line/E and the accumulator's"),
         Var("G_s", out, "m3/(s.Pa)", "regulation conductance -d(Q_pump - Q_relief)/dp_s of the pump's control and "
             "the relief valve", depends=loads),
@@ -118,9 +120,10 @@ def problems(p):
 
 def ports(n):
     """Each consumer k: the supply pressure out, its flow in, its conductance for the line's model across a step,
-    its load-sensing pressure."""
+    its load-sensing pressure in and the highest of them out."""
     return [port(f"consumer[{k}]", HYDRAULIC, EFFORT_SIDE, pressure="p_s", flow=f"Q[{k}]", compliance="C_s",
-                 conductance=f"G[{k}]", load_pressure=f"p_LS[{k}]") for k in range(1, n + 1)]
+                 conductance=f"G[{k}]", load_pressure=f"p_LS[{k}]", max_load_pressure="p_LS_max")
+            for k in range(1, n + 1)]
 
 
 ENERGY_COLUMNS = ("E_pump", "E_relief", "E_stored")

@@ -40,6 +40,8 @@ ROLES = {
         ("compliance", "dV/dp of the supply", "m3/Pa", EFFORT_SIDE, "interface"),
         ("conductance", "dflow/dpressure of the consumer, within a step", "m3/(s.Pa)", FLOW_SIDE, "interface"),
         ("load_pressure", "the consumer's load-sensing pressure", "Pa", FLOW_SIDE, "signal"),
+        ("max_load_pressure", "the highest load-sensing pressure of the supply's consumers", "Pa", EFFORT_SIDE,
+         "signal"),
     ),
     SIGNAL: (  # a channel of signals: each role one value (side None: each variable's causality says)
         ("opening", "signed valve opening", "m2", None, "physical"),

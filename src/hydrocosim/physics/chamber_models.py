@@ -7,7 +7,7 @@ set with supply(ps) where a HydraulicSupply feeds the valve.
 """
 import math
 
-from . import chambers, fluid, stiff
+from . import chambers, fluid, stiff, valve
 from . import hydraulics as hyd
 from . import supply as sup
 
@@ -22,8 +22,8 @@ class PaperChambers:
         self.E, self.mu, self.rho = par["E"], par["mu"], par["rho"]
         self.p_supply, self.p_tank = par["p_supply"], par["p_tank"]
 
-    def supply(self, ps):
-        """p_n in force: the supply pressure ps."""
+    def supply(self, ps, p_max=0.0):
+        """p_n in force: the supply pressure ps (the paper's valve has no compensators to read p_max)."""
         self.p_supply = ps
 
     def volumes(self, s):
@@ -42,6 +42,10 @@ class PaperChambers:
         q1, q2, g1, g2 = hyd.valve_interface(u, p1, p2, self.p_supply, self.p_tank, self.mu, self.rho)
         flows = {"Qv1": q1, "Qv2": q2, "u_spool": u, "Q_leak": 0.0, "Q_relief1": 0.0, "Q_relief2": 0.0}
         return flows, (q1, q2), (g1, g2)
+
+    def fed(self, p1, p2, spool, u):
+        """(P->1 open, P->2 open): the chambers the supply feeds."""
+        return u > 0.0, u < 0.0
 
     def supply_edges(self, p1, p2, flows, conductances):
         """(q_P1, q_1T, q_P2, q_2T), (P->1 fed, P->2 fed), (dq_P1/dp_s, dq_P2/dp_s) of the valve."""
@@ -74,9 +78,10 @@ class GeneralChambers:
         self.par = dict(par)
         self.n_spool = chambers.spool_states(self.par)
 
-    def supply(self, ps):
-        """p_n in force: the supply pressure ps."""
-        self.par["p_supply"] = ps
+    def supply(self, ps, p_max=0.0):
+        """p_n in force: the supply pressure ps; p_max: the highest load pressure of the supply's valves, what
+        the compensators of flow sharing read."""
+        self.par["p_supply"], self.par["p_LS_max"] = ps, p_max
 
     def volumes(self, s):
         """(V1 + F1 s + V_line1, V2 - F2 s + V_line2), floored at V_dead."""
@@ -99,6 +104,11 @@ class GeneralChambers:
                  "Q_relief1": f["Q_relief1"], "Q_relief2": f["Q_relief2"]}
         net = chambers.net_valve_inflows(f["Qv1"], f["Qv2"], f["leak1"], f["leak2"], f["Q_relief1"], f["Q_relief2"])
         return flows, net, chambers.net_inflow_conductances([p1, p2], spool, u, self.par)
+
+    def fed(self, p1, p2, spool, u):
+        """(P->1 open, P->2 open): the supply edges open at the spool's opening."""
+        a_p1, _, a_p2, _ = valve.edge_areas(chambers.spool_opening(spool, u, self.par), self.par["overlap"])
+        return a_p1 > 0.0, a_p2 > 0.0
 
     def supply_edges(self, p1, p2, flows, conductances):
         """(q_P1, q_1T, q_P2, q_2T), (P->1 fed, P->2 fed), (dq_P1/dp_s, dq_P2/dp_s) of the spool's edges."""

@@ -63,14 +63,31 @@ def _edge_flow(area, up, down, c, par):
     return valve.regularized_orifice_flow(c * area, up, down, p_tr)
 
 
+def meter_pressure(p, par):
+    """(S10) The pressure downstream of a supply edge: the chamber's p, or with flow sharing (a pressure
+    compensator after the edge, set by the highest load pressure p_LS_max) p_LS_max where it is the higher, so
+    that every valve meters across the same p_s - p_LS_max."""
+    if par["flow_sharing"] and par["p_LS_max"] > p:
+        return par["p_LS_max"]
+    return p
+
+
+def one_way(par):
+    """Whether the supply edges pass no flow back into the supply: a load-holding check valve, or the flow
+    sharing compensator, which closes against a reverse drop."""
+    return par["check_valve"] or par["flow_sharing"]
+
+
 def edge_flow_parts(x, p1, p2, par):
     """(q_P1, q_1T, q_P2, q_2T): each edge of a 4/3 spool at opening x on its own, from its upstream to its
-    downstream side; with the load-holding check valve, no flow from a chamber back into the supply."""
+    downstream side (a supply edge to meter_pressure); with the load-holding check valve, no flow from a chamber
+    back into the supply."""
     c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
     a_p1, a_1t, a_p2, a_2t = valve.edge_areas(x, par["overlap"])
     ps, pt = par["p_supply"], par["p_tank"]
-    q_p1, q_p2 = _edge_flow(a_p1, ps, p1, c, par), _edge_flow(a_p2, ps, p2, c, par)
-    if par["check_valve"]:
+    q_p1 = _edge_flow(a_p1, ps, meter_pressure(p1, par), c, par)
+    q_p2 = _edge_flow(a_p2, ps, meter_pressure(p2, par), c, par)
+    if one_way(par):
         q_p1, q_p2 = max(q_p1, 0.0), max(q_p2, 0.0)
     return q_p1, _edge_flow(a_1t, p1, pt, c, par), q_p2, _edge_flow(a_2t, p2, pt, c, par)
 
@@ -160,18 +177,21 @@ def edge_slope_parts(x, p1, p2, par):
     c = valve.edge_coefficient(par["mu"], par["rho"], par["Q_rated"], par["u_rated"], par["dp_rated"])
     a_p1, a_1t, a_p2, a_2t = valve.edge_areas(x, par["overlap"])
     ps, pt = par["p_supply"], par["p_tank"]
-    s_p1, s_1t = _edge_slopes(a_p1, ps, p1, c, par), _edge_slopes(a_1t, p1, pt, c, par)
-    s_p2, s_2t = _edge_slopes(a_p2, ps, p2, c, par), _edge_slopes(a_2t, p2, pt, c, par)
-    if par["check_valve"]:  # a supply edge closed by its check valve: no flow, whatever p and x
-        s_p1, s_p2 = ((0.0, 0.0) if p1 > ps else s_p1), ((0.0, 0.0) if p2 > ps else s_p2)
+    m1, m2 = meter_pressure(p1, par), meter_pressure(p2, par)
+    s_p1, s_1t = _edge_slopes(a_p1, ps, m1, c, par), _edge_slopes(a_1t, p1, pt, c, par)
+    s_p2, s_2t = _edge_slopes(a_p2, ps, m2, c, par), _edge_slopes(a_2t, p2, pt, c, par)
+    if one_way(par):  # a supply edge closed by its check valve or compensator: no flow, whatever p and x
+        s_p1, s_p2 = ((0.0, 0.0) if m1 > ps else s_p1), ((0.0, 0.0) if m2 > ps else s_p2)
     return (s_p1, s_1t, s_p2, s_2t), (a_p1 > 0.0, a_p2 > 0.0)
 
 
 def edge_flow_slopes(x, p1, p2, par):
     """(dQv1/dp1, dQv2/dp2, dQv1/dx, dQv2/dx) of edge_flows at opening x (eqs. 4, 5 regularized)."""
     (s_p1, s_1t, s_p2, s_2t), _ = edge_slope_parts(x, p1, p2, par)
-    # dq/dp of q(A; up -> down) is -dq/d(up) for p = down and dq/d(up) for p = up; dA/dx = +-1 on an open edge
-    return (-s_p1[0] - s_1t[0], -s_p2[0] - s_2t[0],
+    # dq/dp of q(A; up -> down) is -dq/d(up) for p = down and dq/d(up) for p = up; dA/dx = +-1 on an open edge; a
+    # supply edge metering to p_LS_max does not see its chamber's pressure
+    k1, k2 = float(meter_pressure(p1, par) == p1), float(meter_pressure(p2, par) == p2)
+    return (-k1 * s_p1[0] - s_1t[0], -k2 * s_p2[0] - s_2t[0],
             s_p1[1] + s_1t[1], -s_p2[1] - s_2t[1])
 
 

@@ -50,8 +50,11 @@ class CylinderUnit(Unit):
         n_stop, n_fric = self.rod_forces(s, sp * qd) if self.rod_effects else (0.0, 0.0)
         if self.rod_effects:
             n = n + n_stop - n_fric
+        # the load pressure from the state and the command alone, in the core, so that the supply's p_LS_max, which
+        # this unit's flows read, takes it without a loop
+        fed = self.chambers.fed(p1, p2, self.spool(ev), ev.input(self, "u"))
         return {"Q": kin.generalized_force(n, sp), "N": n, "p1": p1, "p2": p2, "s": s, "sd": sp * qd, "s_prime": sp,
-                "N_stop": n_stop, "N_fric": n_fric}
+                "N_stop": n_stop, "N_fric": n_fric, "p_LS": sup.load_pressure(*fed, p1, p2, v["p_tank"])}
 
     def spool(self, ev):
         i = self.offset.get(SPOOLS, 0)
@@ -62,7 +65,7 @@ class CylinderUnit(Unit):
         the parameter p_supply; returns it."""
         ps = ev.input(self, "p_s")
         ps = ps if ps > 0.0 else self.values["p_supply"]
-        self.chambers.supply(ps)
+        self.chambers.supply(ps, ev.input(self, "p_LS_max"))
         return ps
 
     def rates(self, ev):
@@ -78,10 +81,9 @@ class CylinderUnit(Unit):
         out["vol1"], out["vol2"] = self.chambers.volumes(out["s"])
         flows, _, conductances = self.chambers.valve(p1, p2, self.spool(ev), u)
         out.update(flows)
-        edges, fed, _ = self.chambers.supply_edges(p1, p2, flows, conductances)
+        edges, _, _ = self.chambers.supply_edges(p1, p2, flows, conductances)
         names = ("Q_supply", "Q_tank", "P_loss_P1", "P_loss_1T", "P_loss_P2", "P_loss_2T")
         out.update(zip(names, sup.port_outputs(*edges, p1, p2, ps, pt)))
-        out["p_LS"] = sup.load_pressure(*fed, p1, p2, pt)
         return out
 
 

@@ -25,15 +25,17 @@ class SupplyUnit(Unit):
         return {SUPPLIES: [scale] * 4 + [scale * self.par["p_relief"]] * 3}
 
     def core(self, ev):
-        return {"p_s": sup.pressure_of_volume(ev.x[self.offset[SUPPLIES]], self.par)}
+        """p_s from the state; the highest load pressure from the consumers' cores (they read neither)."""
+        return {"p_s": sup.pressure_of_volume(ev.x[self.offset[SUPPLIES]], self.par), "p_LS_max": self.load(ev)}
 
     def load(self, ev):
         return max([self.par["p_tank"]] + [ev.input(self, f"p_LS[{k}]") for k in range(1, self.inst.size + 1)])
 
     def flows(self, ev):
         """(p_s, eps, Q_pump, Q_relief, Q_consumers) at the state and the consumers' flows."""
-        p = ev.core(self)["p_s"]
-        eps, qp, qr = sup.flows(p, self.par, self.load(ev))
+        core = ev.core(self)
+        p = core["p_s"]
+        eps, qp, qr = sup.flows(p, self.par, core["p_LS_max"])
         return p, eps, qp, qr, sum(ev.input(self, f"Q[{k}]") for k in range(1, self.inst.size + 1))
 
     def rates(self, ev):
@@ -43,10 +45,10 @@ class SupplyUnit(Unit):
 
     def outputs(self, ev):
         p, eps, qp, qr, qc = self.flows(ev)
-        out = {"p_s": p, "eps": eps, "Q_pump": qp, "Q_relief": qr, "Q_consumers": qc,
+        p_load = ev.core(self)["p_LS_max"]
+        out = {"p_s": p, "p_LS_max": p_load, "eps": eps, "Q_pump": qp, "Q_relief": qr, "Q_consumers": qc,
                "P_pump": (p - self.par["p_tank"]) * qp, "E_stored": sup.stored_energy(p, self.par),
-               "P_shaft": sup.shaft_power(p, eps, self.par), "power_limited": sup.power_limited(p, self.par,
-                                                                                              self.load(ev))}
+               "P_shaft": sup.shaft_power(p, eps, self.par), "power_limited": sup.power_limited(p, self.par, p_load)}
         out.update({var: ev.x[i] for var, i in self.state_index.items()})
         return out
 
