@@ -50,7 +50,7 @@ class PaperChambers:
     def supply_edges(self, p1, p2, flows, conductances):
         """(q_P1, q_1T, q_P2, q_2T), (P->1 fed, P->2 fed), (dq_P1/dp_s, dq_P2/dp_s) of the valve."""
         u = flows["u_spool"]
-        fed = (u > 0.0, u < 0.0)
+        fed = self.fed(p1, p2, None, u)
         slopes = (conductances[0] if fed[0] else 0.0, conductances[1] if fed[1] else 0.0)
         return sup.paper_edge_flows(u, flows["Qv1"], flows["Qv2"]), fed, slopes
 

@@ -190,7 +190,9 @@ def edge_flow_slopes(x, p1, p2, par):
     (s_p1, s_1t, s_p2, s_2t), _ = edge_slope_parts(x, p1, p2, par)
     # dq/dp of q(A; up -> down) is -dq/d(up) for p = down and dq/d(up) for p = up; dA/dx = +-1 on an open edge; a
     # supply edge metering to p_LS_max does not see its chamber's pressure
-    k1, k2 = float(meter_pressure(p1, par) == p1), float(meter_pressure(p2, par) == p2)
+    k1 = k2 = 1.0
+    if par["flow_sharing"]:
+        k1, k2 = float(p1 >= par["p_LS_max"]), float(p2 >= par["p_LS_max"])
     return (-k1 * s_p1[0] - s_1t[0], -k2 * s_p2[0] - s_2t[0],
             s_p1[1] + s_1t[1], -s_p2[1] - s_2t[1])
 
