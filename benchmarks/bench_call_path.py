@@ -23,7 +23,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from hosts import Env, as_files, joints, log, machine, mirror_toml, run_libcosim, run_master
+from hosts import Env, Probe, as_files, joints, log, machine, mirror_toml, run_libcosim, run_master
 
 from hydrocosim.export import export_osp, plan_export
 from hydrocosim.fmi2 import FmuInstance
@@ -71,16 +71,31 @@ def plans(env, system, stop):
 
 
 def best_of(repeat, runs):
-    """{key: best wall} of runs {key: callable returning a result dict}, interleaved over repeat rounds."""
-    best = {}
+    """{key: best wall} of runs {key: callable returning a result dict}, interleaved over repeat rounds; with
+    'split': {key: that run's split} of the runs that carry one (us per step inside each instance's calls)."""
+    best, split = {}, {}
     for r in range(repeat):
         for key, run in runs.items():
             log(f"{key}, repeat {r + 1}")
             res = run()
             if res["status"] != "ok":
                 raise RuntimeError(f"{key}: {res['status']}")
-            best[key] = min(best.get(key, float("inf")), res["wall"])
+            if res["wall"] < best.get(key, float("inf")):
+                best[key] = res["wall"]
+                if "split" in res:
+                    split[key] = res["split"]
+    best["split"] = split
     return best
+
+
+def probed(sc):
+    """run_master with each instance's time inside its calls over the steps, us per step, as 'split'."""
+    with Probe().installed() as probe:
+        res = run_master(sc)
+    wall, inside, steps = probe.stepping()
+    res["split"] = {**{n: 1e6 * s / steps for n, s in inside.items()},
+                    "the master itself": 1e6 * (wall - sum(inside.values())) / steps}
+    return res
 
 
 def measure(env, system, stop, repeat):
@@ -91,7 +106,7 @@ def measure(env, system, stop, repeat):
         def listed(sc=sc):
             with list_calls():
                 return run_master(sc)
-        runs = {"master": lambda sc=sc: run_master(sc), "master, fmpy lists": listed,
+        runs = {"master": lambda sc=sc: probed(sc), "master, fmpy lists": listed,
                 "libcosim": lambda osp=osp, names=names, steps=steps, h=sc.settings.step: run_libcosim(
                     osp, names, steps, h)}
         rows[kind] = best_of(repeat, runs)
@@ -109,6 +124,12 @@ def table(results, stop, repeat):
                          f"| {old / m:.2f} |")
         floor = rows["no-op"]["master"]
         lines.append(f"| {system} | real / no-op floor, master | {rows['fmus']['master'] / floor:.2f} | | | | | |")
+    lines += ["", "This master's best run of each, us per step inside each instance's calls (its own clock), and the "
+              "master's own time:", "", "| system | instance | real FMUs | no-op mirror |", "|---|---|---|---|"]
+    for system, rows in results.items():
+        real, noop = rows["fmus"]["split"]["master"], rows["no-op"]["split"]["master"]
+        for name, us in real.items():
+            lines.append(f"| {system} | {name} | {us:.0f} | {noop.get(name, float('nan')):.0f} |")
     return lines
 
 

@@ -145,14 +145,11 @@ class Mechanism(Slave):
         self.recall(self.y)
 
         if any(map(self.v.__getitem__, self.names["impedance"])):  # a value that is not 0.0 (NaN counts)
-            imp, y0 = self.impedance(), list(self.y)
+            imp, y0, torques = self.impedance(), list(self.y), dyn.impedance_torques
 
-            def rate(t, y):  # Q + dQdt (t - t0) + K (q - q0) + D (qd - qd0): each actuator across the step
-                dt = t - current_time
-                torque = [tau[k] + imp[k][2] * dt + imp[k][0] * (y[k] - y0[k]) + imp[k][1] * (y[n + k] - y0[n + k])
-                          for k in range(n)]
+            def rate(t, y):  # each actuator's interface model across the step
                 low, h = terms(y)
-                return y[n:] + solve(low, h, torque)
+                return y[n:] + solve(low, h, torques(tau, imp, t - current_time, y, y0))
         else:
             def rate(t, y):  # Q held across the step
                 low, h = terms(y)

@@ -17,6 +17,7 @@ from hydrocosim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = ROOT / "scenarios" / "seed_three_link.toml"
+IMPEDANCE = ROOT / "scenarios" / "seed_three_link_impedance.toml"  # the same units, across interface models
 STOP = 0.5
 
 needs_compiler = pytest.mark.skipif(build.c_compiler() is None or importlib.util.find_spec("Cython") is None,
@@ -45,9 +46,9 @@ print(json.dumps({"core": core.core, "fallback": core.fallback, "physics": physi
 """
 
 
-def _run(fmus, out, stop=STOP):
+def _run(fmus, out, stop=STOP, scenario=SEED):
     """Run the seed on the FMU files in a fresh process: (its values, what it says of the core)."""
-    done = subprocess.run([sys.executable, "-c", RUN, str(SEED), str(stop), json.dumps({k: str(v) for k, v in
+    done = subprocess.run([sys.executable, "-c", RUN, str(scenario), str(stop), json.dumps({k: str(v) for k, v in
                           fmus.items()}), str(out)], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     return np.load(out), json.loads(done.stdout.strip().splitlines()[-1])
@@ -197,3 +198,17 @@ def test_build_pure_option_and_the_default_build_replace_each_other(tmp_path, ca
         paths = [Path(p) for p in capsys.readouterr().out.split()]
         assert len(paths) == 3
         assert all(bool(_compiled_members(p)) == compiled for p in paths), (pure, paths)
+
+
+@needs_compiler
+def test_compiled_joint_models_run_like_the_pure_ones(builds):
+    """Across interface models the cylinders step their joint models (cylinder_kinematics at every substep) and
+    the arm its actuators' impedance (impedance_torques): the compiled build gives the pure build's bits."""
+    tmp, pure, compiled = builds
+    runs = [_run(fmus, tmp.mktemp("run") / f"{kind}.npy", scenario=IMPEDANCE)
+            for kind, fmus in (("pure", pure), ("compiled", compiled))]
+    (pure_values, pure_said), (compiled_values, compiled_said) = runs
+    assert (pure_said["core"], compiled_said["core"]) == ("pure", "compiled")
+    assert pure_values.shape == compiled_values.shape and pure_values.shape[0] == round(STOP / 1e-3) + 1
+    assert np.ptp(pure_values[:, 1:], axis=0).max() > 0.0  # the system moved
+    assert np.array_equal(compiled_values, pure_values)

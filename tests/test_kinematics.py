@@ -92,6 +92,30 @@ def test_transfer_function_matches_finite_difference_random_spatial():
     assert worst > 0.0  # the comparison was made
 
 
+def test_cylinder_kinematics_is_the_matrix_form_bit_for_bit():
+    """The scalar (s, s') that the joint models step with is rod_displacement and transfer_function (the matrices
+    of eq. 6) to the last bit, the sign of a zero included, on random axes, signed zeros and flipped frames."""
+    rng = random.Random(2026)
+    flipped = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
+    compared = 0
+    for i in range(3000):
+        def vec():
+            return tuple(rng.choice([0.0, -0.0, 1.0, rng.uniform(-1.0, 1.0)]) for _ in range(3))
+        a, L, b = vec(), vec(), vec()
+        c = (kin.IDENTITY, flipped, kin.rpy_matrix(random_unit_rpy(rng)))[i % 3]
+        q, d = rng.choice([0.0, -0.0, math.pi, rng.uniform(-7.0, 7.0)]), rng.uniform(0.0, 1.0)
+        try:
+            s, sp = kin.cylinder_kinematics(q, a, L, b, d, c)
+        except ValueError:
+            with pytest.raises(ValueError, match="hinges coincide"):
+                kin.transfer_function(q, a, L, b, c)
+            continue
+        expected = (kin.rod_displacement(q, a, L, b, d, c), kin.transfer_function(q, a, L, b, c))
+        assert [x.hex() for x in (s, sp)] == [x.hex() for x in expected], (a, L, b, c, q)
+        compared += 1
+    assert compared > 2500
+
+
 def test_transfer_function_is_derivative_not_its_negative():
     """Guard against the sign of the printed eq. 6: s' and the FD slope share their sign."""
     for a, L, b, d, c, qs in random_geometries(seed=7, count=20):

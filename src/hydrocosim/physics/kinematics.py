@@ -94,13 +94,30 @@ def transfer_function_derivative(q, a, L, b, c=IDENTITY):
 
 
 def cylinder_kinematics(q, a, L, b, d, c=IDENTITY):
-    """(s_k, s'_k) together, sharing one evaluation of r_k (eq. 6)."""
-    w = sub(a, L)
-    r = sub(b, matvec(joint_transform(q, c), w))
-    length = norm(r)
+    """(s_k, s'_k) together, sharing one evaluation of r_k (eq. 6): rod_displacement and transfer_function
+    written out in scalars, each product and sum in their order (the same bits, no matrices built)."""
+    a0, a1, a2 = a
+    l0, l1, l2 = L
+    b0, b1, b2 = b
+    (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = c
+    w0, w1, w2 = a0 - l0, a1 - l1, a2 - l2
+    cq, sq = math.cos(q), math.sin(q)
+    ms, mc = -sq, -cq
+    # row j of M = C R_z(q) and of D = C R_z'(q); T w = M^T w and T' w = D^T w (joint_transform, its derivative)
+    m00, m01, m02 = c00 * cq + c01 * sq + c02 * 0.0, c00 * ms + c01 * cq + c02 * 0.0, c00 * 0.0 + c01 * 0.0 + c02 * 1.0
+    m10, m11, m12 = c10 * cq + c11 * sq + c12 * 0.0, c10 * ms + c11 * cq + c12 * 0.0, c10 * 0.0 + c11 * 0.0 + c12 * 1.0
+    m20, m21, m22 = c20 * cq + c21 * sq + c22 * 0.0, c20 * ms + c21 * cq + c22 * 0.0, c20 * 0.0 + c21 * 0.0 + c22 * 1.0
+    d00, d01, d02 = c00 * ms + c01 * cq + c02 * 0.0, c00 * mc + c01 * ms + c02 * 0.0, c00 * 0.0 + c01 * 0.0 + c02 * 0.0
+    d10, d11, d12 = c10 * ms + c11 * cq + c12 * 0.0, c10 * mc + c11 * ms + c12 * 0.0, c10 * 0.0 + c11 * 0.0 + c12 * 0.0
+    d20, d21, d22 = c20 * ms + c21 * cq + c22 * 0.0, c20 * mc + c21 * ms + c22 * 0.0, c20 * 0.0 + c21 * 0.0 + c22 * 0.0
+    r0 = b0 - (m00 * w0 + m10 * w1 + m20 * w2)
+    r1 = b1 - (m01 * w0 + m11 * w1 + m21 * w2)
+    r2 = b2 - (m02 * w0 + m12 * w1 + m22 * w2)
+    length = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
     if not length > MIN_HINGE_DISTANCE:
         raise ValueError(f"cylinder hinges coincide: |r_k| < {MIN_HINGE_DISTANCE:g} m")
-    return length - d, -dot(r, matvec(joint_transform_derivative(q, c), w)) / length
+    t0, t1, t2 = d00 * w0 + d10 * w1 + d20 * w2, d01 * w0 + d11 * w1 + d21 * w2, d02 * w0 + d12 * w1 + d22 * w2
+    return length - d, -(r0 * t0 + r1 * t1 + r2 * t2) / length
 
 
 def rod_force(p1, p2, f1, f2):
