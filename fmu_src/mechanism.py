@@ -19,6 +19,7 @@ from hydrocosim_fmu_core.models import MODELS
 from hydrocosim_fmu_core.models.mechanism import chain
 from hydrocosim_fmu_core.physics import dynamics as dyn
 from hydrocosim_fmu_core.physics.integrators import integrate_rk43
+from hydrocosim_fmu_core.physics.interface_models import impedance_torques
 from hydrocosim_fmu_core.physics.kinematics import matrix_rpy
 
 MEMO_SIZE = 8  # end states whose (factor of M, h) are kept by value; 0: no reuse at all
@@ -145,11 +146,11 @@ class Mechanism(Slave):
         self.recall(self.y)
 
         if any(map(self.v.__getitem__, self.names["impedance"])):  # a value that is not 0.0 (NaN counts)
-            imp, y0, torques = self.impedance(), list(self.y), dyn.impedance_torques
+            imp, y0 = self.impedance(), list(self.y)
 
             def rate(t, y):  # each actuator's interface model across the step
                 low, h = terms(y)
-                return y[n:] + solve(low, h, torques(tau, imp, t - current_time, y, y0))
+                return y[n:] + solve(low, h, impedance_torques(tau, imp, t - current_time, y, y0))
         else:
             def rate(t, y):  # Q held across the step
                 low, h = terms(y)

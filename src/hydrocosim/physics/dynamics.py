@@ -328,18 +328,6 @@ def factored_accelerations(low, h, tau):
     return (cholesky_substitute3 if len(h) == 3 else cholesky_substitute)(low, [t - b for t, b in zip(tau, h)])
 
 
-def impedance_torques(tau, imp, dt, y, y0):
-    """Q_k + dQdt_k dt + K_k (q_k - q0_k) + D_k (qd_k - qd0_k): each actuator's interface model a time dt into
-    the step, from the state y0 at its start (docs/coupling.md); imp holds (K_k, D_k, dQdt_k) per joint."""
-    n = len(tau)
-    torque = []
-    for k in range(n):
-        stiffness, damping, rate = imp[k]
-        t0, q, q0, qd, qd0 = tau[k], y[k], y0[k], y[n + k], y0[n + k]
-        torque.append(t0 + rate * dt + stiffness * (q - q0) + damping * (qd - qd0))
-    return torque
-
-
 def factored_kinetic_energy(low, qd):
     """T = 1/2 q'^T M q' = 1/2 |L^T q'|^2 from the Cholesky factor L of M."""
     n = len(qd)
