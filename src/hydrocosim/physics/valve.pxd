@@ -1,2 +1,2 @@
-# Cython augmenting file of valve.py: compiled as it is (every value a Python object: the same arithmetic and errors as
-# the pure module), for the compiled build of the FMUs' core (hydrocosim.build)
+# Cython augmenting file of valve.py: compiled as it is, every value a Python object (the pure module's
+# arithmetic and errors), for the compiled build of the FMUs' core (hydrocosim.build)
