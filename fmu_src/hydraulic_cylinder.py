@@ -25,6 +25,11 @@ OUTPUT_GROUPS = {var.name: "flow" if var.name in FLOW else "port" if var.name in
                  for var in MODELS["HydraulicCylinder"].declare() if var.causality == "output"}
 
 
+def within_reach(stops, s, travel):
+    """Whether rod position s is within `travel` of an end stop (s_min, s_max), or past one."""
+    return not stops[0] + travel < s < stops[1] - travel
+
+
 class HydraulicCylinder(Slave):
     author = "hydrocosim"
     description = ("Valve-controlled hydraulic cylinder driving a revolute joint: chamber flow balance "
@@ -280,21 +285,36 @@ class HydraulicCylinder(Slave):
 
     def step_with_joint(self, h, q, qd, sp, vol1, vol2):
         """Eqs. 4-5 over h with the joint moving as qdd_free + Minv Q (Stormer-Verlet substeps, each half kick
-        implicit in the rod's velocity-dependent forces)."""
+        implicit in the rod's velocity-dependent forces). The substeps resolve the chambers' spring; where an end
+        stop is, a step that brings the rod within a step's travel of it is taken again at the stop's substeps."""
         v = self.v
         F1, F2, E, minv = v["F1"], v["F2"], v["E"], v["Minv"]
+        omega = math.sqrt(minv * E * (F1 * F1 / vol1 + F2 * F2 / vol2)) * abs(sp)
+        n = max(1, math.ceil(omega * h / 0.05))
+        if self.rod_effects and v["end_stops"]:
+            n_stop = max(1, math.ceil(max(omega, math.sqrt(minv * v["k_stop"]) * abs(sp)) * h / 0.05))
+            if n_stop > n:
+                done = self.verlet_substeps(h, n, q, qd, sp, (v["s_min"], v["s_max"]))
+                if done is not None:
+                    return done
+                n = n_stop
+        return self.verlet_substeps(h, n, q, qd, sp)
+
+    def verlet_substeps(self, h, n, q, qd, sp, stops=None):
+        """step_with_joint's n substeps: (p1, p2, substeps, spool), with self.predicted. stops: (s_min, s_max) to
+        give up on (None, nothing changed) at a rod position within h |sd| of one."""
         a, L, b, d, c = self.geometry
         p1, p2, subs, spool = self.p1, self.p2, self.substeps, self.spool
-        omega = math.sqrt(minv * E * (F1 * F1 / vol1 + F2 * F2 / vol2)) * abs(sp)
-        if self.rod_effects and v["end_stops"]:
-            omega = max(omega, math.sqrt(minv * v["k_stop"]) * abs(sp))
-        n = max(1, math.ceil(omega * h / 0.05))
         dt = h / n
         s, _ = kin.cylinder_kinematics(q, a, L, b, d, c)
+        if stops and within_reach(stops, s, h * abs(sp * qd)):
+            return None
         for _ in range(n):
             qd_half = self.kick(qd, 0.5 * dt, p1, p2, s, sp)
             q_mid = q + 0.5 * dt * qd_half
             s, sp = kin.cylinder_kinematics(q_mid, a, L, b, d, c)
+            if stops and within_reach(stops, s, h * abs(sp * qd_half)):
+                return None
             vol1, vol2 = self.volumes(s)
             if vol1 <= 0.0 or vol2 <= 0.0:
                 raise ValueError("a chamber volume reaches zero within the step")
@@ -302,6 +322,8 @@ class HydraulicCylinder(Slave):
             q = q + dt * qd_half
             s, sp = kin.cylinder_kinematics(q, a, L, b, d, c)
             qd = self.kick(qd_half, 0.5 * dt, p1, p2, s, sp)
+            if stops and within_reach(stops, s, h * abs(sp * qd)):
+                return None
         self.predicted = list(self.volumes(s)) + [q, qd]
         return p1, p2, subs, spool
 

@@ -117,6 +117,50 @@ def test_cylinder_joint_model_matches_a_monolithic_one_dof_solve(fmu_dir, u):
         assert cyl.get("p1") == pytest.approx(p1 - spec["E"] * math.log(vol1 / vol1_pred), rel=1e-12)
 
 
+def joint_model_run(path, steps, h=1e-3, **parameters):
+    """The cylinder's joint model on a free joint (Minv = 1/2 kg m2, qdd_free = 0), valve open (rod out),
+    stepped `steps` times from q = 1.3 rad at rest, q never set again: [(p1, p2, s, sd)] after each step."""
+    out = []
+    with Single(path, parameters={"p1_0": 6e5, "p2_0": 7e5, **parameters},
+                inputs={"q": 1.3, "qd": 0.0, "u": 1e-6, "Minv": 0.5, "qdd_free": 0.0}) as cyl:
+        for _ in range(steps):
+            cyl.step(h)
+            out.append(tuple(cyl.get("p1", "p2", "s", "sd")))
+    return out
+
+
+def test_a_joint_model_far_from_the_end_stops_takes_the_chambers_substeps(fmu_dir):
+    """Far from both stops the stop's stiffness plays no part: a stop of 1e9 N/m (whose spring would need 40
+    times the substeps) gives the very bits of a stop of 1 N/m, which needs none beyond the chambers'."""
+    path = build_fmu("HydraulicCylinder", None, fmu_dir)
+    far = dict(end_stops=1, s_min=-0.3, s_max=0.3)
+    stiff, soft = (joint_model_run(path, 30, **far, k_stop=k) for k in (1e9, 1.0))
+    assert stiff == soft
+    assert stiff[-1][2] - stiff[0][2] > 1e-4  # the rod moved, within the stops
+    assert all(-0.3 < s < 0.3 for _, _, s, _ in stiff)
+
+
+def test_a_joint_model_that_reaches_an_end_stop_takes_the_stops_substeps(fmu_dir):
+    """Driven into a 1e11 N/m stop, the joint model's steps near it resolve the stop's spring: the rod goes past
+    s_max by no more than the full pressure's deflection p_supply F1 / k plus the impact's v sqrt(m / k)
+    (m = 1 / (Minv s'^2)), and settles at the static deflection. At the chambers' substeps alone (5 a step)
+    Stormer-Verlet is unstable on that spring (omega dt about 9, above its limit of 2)."""
+    path = build_fmu("HydraulicCylinder", None, fmu_dir)
+    s0 = joint_model_run(path, 1)[0][2]
+    k, s_max = 1e11, s0 + 0.003
+    run = joint_model_run(path, 100, end_stops=1, s_min=-0.3, s_max=s_max, k_stop=k, c_stop=2e6)
+    s = np.array([r[2] for r in run])
+    sd = np.array([r[3] for r in run])
+    contact = int(np.argmax(s > s_max))
+    assert contact > 0  # it reached the stop
+    spec = {v.name: v.start for v in cylinder_variables()}
+    sp = kin.cylinder_kinematics(1.3, (0.25, 0.0, 0.0), (0.0, 0.0, 0.0), (0.25, 0.0, 0.0), spec["d"])[1]
+    impact = max(sd[:contact + 1]) * math.sqrt(1.0 / (0.5 * sp * sp) / k)
+    assert s.max() - s_max <= spec["p_supply"] * spec["F1"] / k + impact
+    assert abs(sd[-1]) < 1e-6 and np.all(np.isfinite(s))
+    assert s[-1] - s_max == pytest.approx(spec["p_supply"] * spec["F1"] / k, rel=0.1)  # p1 near p_supply
+
+
 def test_held_coupling_is_unchanged_when_minv_is_zero(fmu_dir):
     """Minv = 0 (the default, unconnected) is the held-input cylinder: qdd_free is ignored."""
     path = build_fmu("HydraulicCylinder", None, fmu_dir)
