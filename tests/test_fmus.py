@@ -233,6 +233,24 @@ def test_fmu_reference_tables_are_the_declared_interfaces():
         assert head in page and ports in page and variables in page, head
 
 
+def test_the_write_check_leaves_a_folder_another_process_filled_meanwhile(tmp_path, monkeypatch):
+    """writable_folder removes the folders it made for its check; where another process has put a file in one
+    meanwhile (a build sharing the folder), it leaves it and does not fail (it raised 'Directory not empty',
+    one of four side-by-side builds failing now and then)."""
+    import tempfile
+
+    from hydrocosim import build
+    folder = tmp_path / "shared" / "fmus"
+    check = tempfile.NamedTemporaryFile
+
+    def while_checking(*args, **kwargs):  # the other process writes its FMU into the folder just made
+        (folder / "Other.fmu").write_bytes(b"FMU")
+        return check(*args, **kwargs)
+    monkeypatch.setattr(build.tempfile, "NamedTemporaryFile", while_checking)
+    assert build.writable_folder(folder, "--fmu-dir") == folder
+    assert (folder / "Other.fmu").read_bytes() == b"FMU"
+
+
 def test_builds_side_by_side_into_one_folder_all_succeed(tmp_path):
     """Four processes building the same FMU into one empty folder at once (two `hydrocosim run`s sharing
     build/fmus): each ends with a whole FMU, none with another's half-written file (before the fix two of four

@@ -317,8 +317,10 @@ def writable_folder(folder, option):
         raise InputError(f"{option} {folder}: cannot write there ({error.strerror or error})") from None
     finally:
         for path in created:
-            if path.is_dir():
-                path.rmdir()
+            try:
+                path.rmdir()  # only while empty: a process sharing the folder may have written to it meanwhile
+            except OSError:
+                pass
     return folder
 
 
