@@ -25,6 +25,11 @@ OUTPUT_GROUPS = {var.name: "flow" if var.name in FLOW else "port" if var.name in
                  for var in MODELS["HydraulicCylinder"].declare() if var.causality == "output"}
 
 
+def substep_count(omega, h):
+    """The joint model's Stormer-Verlet substeps over h for a spring of angular frequency omega: omega dt <= 0.05."""
+    return max(1, math.ceil(omega * h / 0.05))
+
+
 def within_reach(stops, s, travel):
     """Whether rod position s is within `travel` of an end stop (s_min, s_max), or past one."""
     return not stops[0] + travel < s < stops[1] - travel
@@ -215,9 +220,10 @@ class HydraulicCylinder(Slave):
         cause = hydraulic_cylinder.volume_problem(vol1, vol2, s, q)
         if cause:
             return cause
-        if v["A_bal"] and not v["V_bal"] + v["A_bal"] * s > 0.0:
-            return (f"the balancing cylinder's gas volume V_bal + A_bal s is not positive at s = {s:.6g} m "
-                    f"(q = {q:.6g} rad): a larger V_bal")
+        try:
+            hydraulic_cylinder.balancing(v, s)
+        except ValueError as error:  # the gas spent
+            return f"{error} (q = {q:.6g} rad): a larger V_bal"
         self.p1, self.p2 = self.pressures(s)
         self.predicted = None
         try:
@@ -290,9 +296,9 @@ class HydraulicCylinder(Slave):
         v = self.v
         F1, F2, E, minv = v["F1"], v["F2"], v["E"], v["Minv"]
         omega = math.sqrt(minv * E * (F1 * F1 / vol1 + F2 * F2 / vol2)) * abs(sp)
-        n = max(1, math.ceil(omega * h / 0.05))
+        n = substep_count(omega, h)
         if self.rod_effects and v["end_stops"]:
-            n_stop = max(1, math.ceil(max(omega, math.sqrt(minv * v["k_stop"]) * abs(sp)) * h / 0.05))
+            n_stop = substep_count(max(omega, math.sqrt(minv * v["k_stop"]) * abs(sp)), h)
             if n_stop > n:
                 done = self.verlet_substeps(h, n, q, qd, sp, (v["s_min"], v["s_max"]))
                 if done is not None:
