@@ -102,6 +102,18 @@ class Mechanism(Slave):
             self.last = (y, terms)
         return terms
 
+    def state_rate(self, y, tau):
+        """y' = (q', q'') at the state y under the torques tau (eq. 7): from the terms of the state evaluated last
+        where y is that state, else in one call that also gives the terms, kept as the last."""
+        last = self.last
+        if y is last[0]:
+            low, h = last[1]
+            return y[self.n_links:] + dyn.factored_accelerations(low, h, tau)
+        rate, low, h = dyn.rate_and_terms(self.links, y, tau, self.gravity)
+        if MEMO_SIZE:
+            self.last = (y, (low, h))
+        return rate
+
     def recall(self, y):
         """The terms of an end state kept by value (after a restored FMU state y is a copy) made the last."""
         if MEMO_SIZE and y is not self.last[0]:
@@ -141,20 +153,17 @@ class Mechanism(Slave):
             v["E_kin"] = dyn.factored_kinetic_energy(self.state_terms(y)[0], y[self.n_links:])
 
     def advance(self, current_time, step_size):
-        n = self.n_links
-        tau, terms, solve = self.torques(), self.state_terms, dyn.factored_accelerations
+        tau, state_rate = self.torques(), self.state_rate
         self.recall(self.y)
 
         if any(map(self.v.__getitem__, self.names["impedance"])):  # a value that is not 0.0 (NaN counts)
             imp, y0 = self.impedance(), list(self.y)
 
             def rate(t, y):  # each actuator's interface model across the step
-                low, h = terms(y)
-                return y[n:] + solve(low, h, impedance_torques(tau, imp, t - current_time, y, y0))
+                return state_rate(y, impedance_torques(tau, imp, t - current_time, y, y0))
         else:
             def rate(t, y):  # Q held across the step
-                low, h = terms(y)
-                return y[n:] + solve(low, h, tau)
+                return state_rate(y, tau)
 
         tol = self.v["tolerance"]
         try:

@@ -40,7 +40,9 @@ for p in probes:
 results = co_simulate(load_scenario(seed, stop_time=stop), fmus=fmus)
 core = sys.modules["hydrocosim_fmu_core"]
 physics = {n: m.__file__ for n, m in sys.modules.items() if n.startswith("hydrocosim_fmu_core.physics.")}
-physics["planar3"] = sys.modules["hydrocosim_fmu_core.physics.unrolled"].planar_mass_and_bias_for(3).__module__
+unrolled = sys.modules["hydrocosim_fmu_core.physics.unrolled"]
+physics["planar3"] = unrolled.planar_mass_and_bias_for(3).__module__
+physics["rate3"] = unrolled.planar_rate_and_terms_for(3).__module__
 np.save(out, np.column_stack([results.time, results.values]))
 print(json.dumps({"core": core.core, "fallback": core.fallback, "physics": physics, "logs": logs}))
 """
@@ -102,8 +104,9 @@ def test_compiled_fmu_runs_the_compiled_core_like_the_pure_one(builds, pure_run)
     for name in names:  # the extension modules, not the .py beside them
         assert compiled_said["physics"][f"hydrocosim_fmu_core.physics.{name}"].endswith(build._extension_suffix())
         assert pure_said["physics"].get(f"hydrocosim_fmu_core.physics.{name}", ".py").endswith(".py")
-    assert compiled_said["physics"]["planar3"] == "hydrocosim_fmu_core.physics.unrolled_compiled"
-    assert pure_said["physics"]["planar3"] is None  # the generated Python of physics.unrolled
+    for generated in ("planar3", "rate3"):
+        assert compiled_said["physics"][generated] == "hydrocosim_fmu_core.physics.unrolled_compiled"
+        assert pure_said["physics"][generated] is None  # the generated Python of physics.unrolled
     assert not any("compiled physics" in text for log in compiled_said["logs"] for _, text in log)
     assert pure_values.shape == compiled_values.shape and pure_values.shape[0] == round(STOP / 1e-3) + 1
     scale = np.maximum(np.abs(pure_values), 1e-300)
@@ -126,7 +129,7 @@ def _rewritten(fmus, folder, change):
 
 def _fallen_back(said, why):
     assert said["core"] == "pure" and why in said["fallback"], said["fallback"]
-    assert said["physics"].pop("planar3") is None
+    assert said["physics"].pop("planar3") is None and said["physics"].pop("rate3") is None
     assert said["physics"] and all(path.endswith(".py") for path in said["physics"].values())
     for log in said["logs"]:  # every instance says it once, as a warning
         fallbacks = [(status, text) for status, text in log if "compiled physics modules did not import" in text]

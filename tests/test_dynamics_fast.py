@@ -108,6 +108,28 @@ def test_unrolled_planar_recursion_gives_the_loops_bits(n):
     assert loaded(rng, n, SPATIAL).recursion is dyn.spatial_mass_and_bias
 
 
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 7, unrolled.MAX_LINKS])
+def test_unrolled_planar_rate_gives_the_recursions_bits(n):
+    """The generated rate (recursion, Cholesky factor, solve in one) against factor_and_bias and
+    factored_accelerations: the same floats for y', L and h, signed zeros included, and the same refusal of a
+    mass matrix that is not positive definite."""
+    rng = np.random.default_rng(90 + n)
+    fast = unrolled.planar_rate_and_terms_for(n)
+    for chain in (yawed_planar(rng, n), loaded(rng, n, PLANAR)):
+        assert chain.rate is fast
+        for _ in range(60):
+            pick = lambda size: [float(rng.choice([0.0, -0.0, rng.uniform(-3.0, 3.0)])) for _ in range(size)]  # noqa: E731
+            y, tau, g = pick(2 * n), pick(n), tuple(pick(2)) + (-9.81,)
+            assert repr(fast(chain, y, tau, g)) == repr(dyn.rate_by_recursion(chain, y, tau, g))
+    massless = yawed_planar(rng, n)
+    massless = dyn.Chain(massless.offsets, [0.0] * n, massless.coms, [((0.0,) * 3,) * 3] * n, massless.axes)
+    for rate in (fast, dyn.rate_by_recursion):
+        with pytest.raises(ValueError, match="not positive definite"):
+            rate(massless, [0.1] * (2 * n), [1.0] * n, (0.0, -9.81, 0.0))
+    assert yawed_planar(rng, unrolled.MAX_LINKS + 1).rate is dyn.rate_by_recursion
+    assert loaded(rng, n, SPATIAL).rate is dyn.rate_by_recursion
+
+
 @pytest.mark.parametrize("n,kind", CASES, ids=CASE_IDS)
 def test_bias_parts_coriolis_and_gravity(n, kind):
     """h splits into its velocity part (quadratic in qd) and its gravity part, each as the generic RNEA's."""
@@ -312,9 +334,9 @@ def test_reuse_of_the_state_terms_gives_the_same_bits(fmu_dir, monkeypatch):
             g = fmu_globals()
             if not memo:
                 monkeypatch.setitem(g, "MEMO_SIZE", 0)
-            counts = counting(monkeypatch, g["dyn"], ["factor_and_bias"])
+            counts = counting(monkeypatch, g["dyn"], ["factor_and_bias", "rate_and_terms"])
             runs.append(drive(arm, 60, impedance_from=30))
-            calls.append(counts["factor_and_bias"])
+            calls.append(counts["factor_and_bias"] + counts["rate_and_terms"])
             monkeypatch.undo()
     assert runs[0] == runs[1]  # exact
     assert calls[0] == 4 * 60 + 1 and calls[1] == (5 + 2) * 60  # 4 a step; without reuse 5 + 2 for the outputs
@@ -328,17 +350,17 @@ def test_a_step_taken_again_from_a_restored_state_recalls_its_first_stage(fmu_di
     with Single(path, parameters=SEED_Q0) as arm, Single(path, parameters=SEED_Q0, name="fresh") as fresh:
         for unit in (arm, fresh):
             drive(unit, 3)
-        counts = counting(monkeypatch, fmu_globals()["dyn"], ["factor_and_bias"])
+        counts = counting(monkeypatch, fmu_globals()["dyn"], ["factor_and_bias", "rate_and_terms"])
         saved = arm.slave.get_state()
         arm.set(seed_torques(arm.time))
         arm.step(1e-3)
         arm.slave.set_state(saved)
         arm.time -= 1e-3
-        counts["factor_and_bias"] = 0
+        counts.update(factor_and_bias=0, rate_and_terms=0)
         other = {"Q[1]": 7.0, "Q[2]": 2.0, "Q[3]": -1.0}
         arm.set(other)
         arm.step(1e-3)
-        assert counts["factor_and_bias"] == 4
+        assert counts["rate_and_terms"] == 4 and counts["factor_and_bias"] == 0
         fresh.set(other)
         fresh.step(1e-3)
         assert arm.get(*OUTPUTS) == fresh.get(*OUTPUTS)  # exact
@@ -351,14 +373,15 @@ def test_reading_q_and_qd_evaluates_no_dynamics(fmu_dir, monkeypatch):
         arm.set(seed_torques(0.0))
         arm.get(*OUTPUTS)
         dynamics = fmu_globals()["dyn"]
-        names = ["factor_and_bias", "mass_and_bias", "planar_mass_and_bias", "spatial_mass_and_bias",
-                 "factored_accelerations", "compliance_of", "factored_kinetic_energy", "tip_pose",
-                 "forward_dynamics", "forward_dynamics_and_compliance", "kinetic_energy"]
+        names = ["factor_and_bias", "rate_and_terms", "rate_by_recursion", "mass_and_bias", "planar_mass_and_bias",
+                 "spatial_mass_and_bias", "factored_accelerations", "compliance_of", "factored_kinetic_energy",
+                 "tip_pose", "forward_dynamics", "forward_dynamics_and_compliance", "kinetic_energy"]
         counts = counting(monkeypatch, dynamics, names)
         arm.set(seed_torques(1e-3))
         arm.step(1e-3)
-        # one substep: its first stage from the terms kept at the start state, four evaluated
-        assert counts["factor_and_bias"] == 4 and counts["factored_accelerations"] == 5
+        # one substep: its first stage from the terms kept at the start state, four evaluated in one call each
+        assert counts["rate_and_terms"] == 4 and counts["factored_accelerations"] == 1
+        assert counts["factor_and_bias"] == 0
         counts.update(dict.fromkeys(names, 0))
         state = arm.get(*STATE)
         arm.get(*STATE)
@@ -377,7 +400,7 @@ def test_reading_q_and_qd_evaluates_no_dynamics(fmu_dir, monkeypatch):
         assert counts["factored_accelerations"] == 1 and counts["tip_pose"] == 1
         counts.update(dict.fromkeys(names, 0))
         arm.step(1e-3)  # the next step starts from the kept terms again
-        assert counts["factor_and_bias"] == 4
+        assert counts["rate_and_terms"] == 4 and counts["factored_accelerations"] == 1
     # the values read are those of the dynamics at the state and the torques set
     chain = paper_arm()
     chain = dyn.Chain(chain.offsets, chain.masses, chain.coms, chain.inertias, tip=(0.8, 0.0, 0.0))

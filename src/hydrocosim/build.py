@@ -98,23 +98,25 @@ def compiled_modules():
 
 
 def unrolled_sources():
-    """(.py, .pxd) of the compiled build's module of physics.unrolled's recursions, planar_mass_and_bias_<n> for
-    n = 1 to COMPILED_LINKS: unrolled.planar_source as it is, with math.cos and math.sin called as such (C's, by
-    the .pxd's cimport) and every local a C double."""
+    """(.py, .pxd) of the compiled build's module of physics.unrolled's functions, planar_mass_and_bias_<n> and
+    planar_rate_and_terms_<n> for n = 1 to COMPILED_LINKS: the generated sources as they are, with math.cos,
+    math.sin and math.sqrt called as such (C's, by the .pxd's cimport) and every local a C double."""
     import ast
     import re
 
-    from .physics.unrolled import planar_source
+    from .physics.unrolled import planar_rate_source, planar_source
     py, pxd = ["import math\n"], ["cimport cython\nfrom libc cimport math\n"]
     for n in range(1, COMPILED_LINKS + 1):
-        source = planar_source(n).replace("    cos, sin = math.cos, math.sin\n", "")
-        source = re.sub(r"\b(cos|sin)\(", r"math.\1(", source).replace(
-            "def planar_mass_and_bias(", f"def planar_mass_and_bias_{n}(", 1)
-        local = sorted({node.id for node in ast.walk(ast.parse(source))
-                        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store)})
-        py.append(f"\n\n{source}")
-        pxd.append(f"@cython.locals({', '.join(f'{name}=cython.double' for name in local)})\n"
-                   f"cpdef tuple planar_mass_and_bias_{n}(chain, q, qd, gravity)\n")
+        for generate, name, args in ((planar_source, "planar_mass_and_bias", "chain, q, qd, gravity"),
+                                     (planar_rate_source, "planar_rate_and_terms", "chain, y, tau, gravity")):
+            source = generate(n).replace("    cos, sin = math.cos, math.sin\n", "").replace(
+                "    sqrt = math.sqrt\n", "")
+            source = re.sub(r"\b(cos|sin|sqrt)\(", r"math.\1(", source).replace(f"def {name}(", f"def {name}_{n}(", 1)
+            local = sorted({node.id for node in ast.walk(ast.parse(source))
+                            if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store)})
+            py.append(f"\n\n{source}")
+            pxd.append(f"@cython.locals({', '.join(f'{x}=cython.double' for x in local)})\n"
+                       f"cpdef tuple {name}_{n}({args})\n")
     return "".join(py), "".join(pxd)
 
 

@@ -32,7 +32,7 @@ from .linalg import (
     sub,
     tmatvec,
 )
-from .unrolled import MAX_LINKS, planar_mass_and_bias_for
+from .unrolled import MAX_LINKS, planar_mass_and_bias_for, planar_rate_and_terms_for
 
 Z = (0.0, 0.0, 1.0)
 ZERO = (0.0, 0.0, 0.0)
@@ -65,6 +65,8 @@ class Chain:
         # (chain, q, qd, gravity) -> (M, h): the planar recursion (unrolled up to MAX_LINKS), else the spatial one
         self.recursion = ((planar_mass_and_bias_for(self.n) if self.n <= MAX_LINKS else planar_mass_and_bias)
                           if self.planar else spatial_mass_and_bias)
+        # (chain, y, tau, gravity) -> (y', L, h): the unrolled planar rate where there is one, else by the recursion
+        self.rate = planar_rate_and_terms_for(self.n) if self.planar and self.n <= MAX_LINKS else rate_by_recursion
 
 
 def turns_about_z(c):
@@ -321,6 +323,19 @@ def factor_and_bias(chain, q, qd, gravity=ZERO):
     """(L, h): the Cholesky factor of M(q) = L L^T and h(q, q'), all that eq. 7 needs of a state."""
     mm, h = chain.recursion(chain, q, qd, gravity)
     return (cholesky_factor3 if chain.n == 3 else cholesky_factor)(mm), h
+
+
+def rate_and_terms(chain, y, tau, gravity=ZERO):
+    """(y' = (q', q''), L, h) at the state y = (q, q') under the torques tau (eq. 7, M = L L^T): the state's rate
+    and its terms, by the chain's fastest path (Chain.rate)."""
+    return chain.rate(chain, y, tau, gravity)
+
+
+def rate_by_recursion(chain, y, tau, gravity=ZERO):
+    """rate_and_terms by factor_and_bias and factored_accelerations (the unrolled planar rate's bits)."""
+    n = chain.n
+    low, h = factor_and_bias(chain, y[:n], y[n:], gravity)
+    return y[n:] + factored_accelerations(low, h, tau), low, h
 
 
 def factored_accelerations(low, h, tau):
