@@ -1,10 +1,11 @@
 """The seed per FMU instance, an old revision's FMUs against this tree's: microseconds per communication step
 inside each instance's calls, side by side in one run.
 
-    python benchmarks/bench_before_after.py [--old b0347a8] [--repeat 3] [--stop 4]
+    python benchmarks/bench_before_after.py [--old b0347a8] [--repeat 3] [--stop 4] [--scenario FILE]
 
 The old FMUs are built by the old revision itself, in a temporary git worktree (bench_cylinder.old_fmus);
-both sets are driven by this tree's master at the seed's defaults, each run in a process of its own
+both sets are driven by this tree's master at the seed's defaults (or another scenario's of the same FMUs,
+--scenario), each run in a process of its own
 (pythonfmu FMUs of one process share their Python modules by name), old and new alternating, the best of
 --repeat kept per instance. Prints a Markdown table: us per step inside each instance's calls (FmuInstance's
 clock over the whole run, initialization included), the ratio, and the whole run's wall time; then the
@@ -45,8 +46,8 @@ print(json.dumps({"fmu": {i.name: i.fmu_time / steps for i in made},
 """
 
 
-def run_elsewhere(fmus, stop, q_file):
-    job = json.dumps({"scenario": str(SEED), "stop": stop, "fmus": {k: str(v) for k, v in fmus.items()},
+def run_elsewhere(fmus, stop, q_file, scenario=SEED):
+    job = json.dumps({"scenario": str(scenario), "stop": stop, "fmus": {k: str(v) for k, v in fmus.items()},
                       "q": str(q_file)})
     done = subprocess.run([sys.executable, "-c", WORKER, job], check=True, capture_output=True, text=True)
     return json.loads(done.stdout.splitlines()[-1])
@@ -57,8 +58,9 @@ def main():
     parser.add_argument("--old", default="b0347a8", help="git revision of the old FMUs")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--stop", type=float, default=4.0, help="simulated time, s")
+    parser.add_argument("--scenario", type=Path, default=SEED, help="a scenario of the seed's instances")
     args = parser.parse_args()
-    sc = load_scenario(SEED)
+    sc = load_scenario(args.scenario)
     with tempfile.TemporaryDirectory(prefix="bench_before_after_") as tmp:
         tmp = Path(tmp)
         new = fmu_paths(sc, tmp / "fmus_new")
@@ -67,13 +69,13 @@ def main():
         best = {}
         for _ in range(args.repeat):
             for which, fmus in sets.items():
-                r = run_elsewhere(fmus, args.stop, tmp / f"q_{which}.npy")
+                r = run_elsewhere(fmus, args.stop, tmp / f"q_{which}.npy", args.scenario)
                 prev = best.get(which)
                 best[which] = r if prev is None else {
                     "fmu": {n: min(t, prev["fmu"][n]) for n, t in r["fmu"].items()},
                     "wall": min(r["wall"], prev["wall"]), "steps": r["steps"]}
         dq = float(np.max(np.abs(np.load(tmp / "q_old.npy") - np.load(tmp / "q_new.npy"))))
-    print(f"The seed ({args.stop:g} s at {sc.settings.step:g} s, {sc.settings.algorithm}, extrapolation "
+    print(f"{args.scenario.stem} ({args.stop:g} s at {sc.settings.step:g} s, {sc.settings.algorithm}, extrapolation "
           f"{sc.settings.extrapolation}), FMUs of {args.old} (old) and of this tree (new), best of {args.repeat}\n")
     print("| FMU instance | FMU | old, us/step | new, us/step | old / new |\n|---|---|---:|---:|---:|")
     for name in sc.instances:

@@ -311,6 +311,12 @@ class HydraulicCylinder(Slave):
         give up on (None, nothing changed) at a rod position within h |sd| of one."""
         a, L, b, d, c = self.geometry
         p1, p2, subs, spool = self.p1, self.p2, self.substeps, self.spool
+        whole = None if self.rod_effects else self.chambers.joint_substeps
+        if whole is not None:  # the paper's chambers and a bare rod: these substeps in one call, the same bits
+            v = self.v
+            p1, p2, q, qd, vol1, vol2 = whole(h, n, q, qd, sp, p1, p2, v["qdd_free"], v["Minv"], self.geometry, v["u"])
+            self.predicted = [vol1, vol2, q, qd]
+            return p1, p2, subs, spool
         dt = h / n
         s, _ = kin.cylinder_kinematics(q, a, L, b, d, c)
         if stops and within_reach(stops, s, h * abs(sp * qd)):

@@ -1,6 +1,7 @@
 """Interface models across a step: the arm models each actuator (K, D, dQdt), each cylinder models its
 joint (Minv, qdd_free), so that plain Jacobi masters with held inputs run the stiff seed stably."""
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -127,6 +128,49 @@ def joint_model_run(path, steps, h=1e-3, **parameters):
             cyl.step(h)
             out.append(tuple(cyl.get("p1", "p2", "s", "sd")))
     return out
+
+
+def cylinder_globals():
+    """The module globals the running HydraulicCylinder FMU's methods use (the FMU runs in this process, on the core
+    its class was made with)."""
+    return sys.modules["hydrocosim_fmu_hydraulic_cylinder"].HydraulicCylinder.advance.__globals__
+
+
+def test_the_paper_chambers_joint_model_in_one_call_gives_the_general_loops_bits(fmu_dir, monkeypatch):
+    """physics.joint_model's substeps (the paper's chambers, a bare rod, what the compiled build types) against
+    the FMU's general loop, which runs where the chambers offer none: the same bits over 60 steps of a joint
+    driven back and forth, the valve open both ways and closed, the compliance and the free acceleration
+    changing, q set at some steps and left at the predicted joint at others."""
+    path = build_fmu("HydraulicCylinder", None, fmu_dir)
+    names = ("p1", "p2", "s", "sd", "Q", "dQ_dq", "dQ_dqd", "dQ_dt", "Qv1", "Qv2")
+    runs, calls = [], []
+    for whole in (True, False):
+        with Single(path, parameters={"p1_0": 6e5, "p2_0": 7e5}) as cyl:
+            chamber_models = cylinder_globals()["hydraulic_cylinder"].chamber_models  # the running FMU's core
+            core = chamber_models.joint_model
+            count, original = [0], core.paper_substeps
+
+            def counted(*args, _original=original, _count=count):
+                _count[0] += 1
+                return _original(*args)
+            monkeypatch.setattr(core, "paper_substeps", counted)
+            if not whole:
+                monkeypatch.setattr(chamber_models.PaperChambers, "joint_substeps", None)
+            out = []
+            for i in range(60):
+                inputs = {"u": (1e-6, -7e-7, 0.0)[i // 20], "Minv": 0.5 + 0.3 * math.sin(i),
+                          "qdd_free": 40.0 * math.cos(i)}
+                if i % 4:
+                    inputs.update(q=1.3 + 0.05 * math.sin(0.2 * i), qd=0.4 * math.cos(0.2 * i))
+                cyl.set(inputs)
+                cyl.step(1e-3)
+                out.append(cyl.get(*names))
+            runs.append(out)
+            calls.append(count[0])
+            monkeypatch.undo()
+    assert repr(runs[0]) == repr(runs[1])
+    assert calls == [60, 0]
+    assert max(r[0] for r in runs[0]) - min(r[0] for r in runs[0]) > 1e5  # the pressures moved
 
 
 def test_a_joint_model_far_from_the_end_stops_takes_the_chambers_substeps(fmu_dir):

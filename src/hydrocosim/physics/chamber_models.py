@@ -7,7 +7,7 @@ set with supply(ps) where a HydraulicSupply feeds the valve.
 """
 import math
 
-from . import chambers, fluid, stiff, valve
+from . import chambers, fluid, joint_model, stiff, valve
 from . import hydraulics as hyd
 from . import supply as sup
 
@@ -65,6 +65,12 @@ class PaperChambers:
         vol1, vol2 = self.volumes(s)
         return [self.E / vol1 * (q1 - self.F1 * sd), self.E / vol2 * (q2 + self.F2 * sd)], []
 
+    def joint_substeps(self, h, n, q, qd, sp, p1, p2, free, minv, geometry, u):
+        """The joint model's n substeps over h with these chambers and a bare rod (physics.joint_model):
+        (p1, p2, q, q', vol1, vol2) at the step's end."""
+        constants = (self.F1, self.F2, self.V1, self.V2, self.E, self.mu, self.rho, self.p_supply, self.p_tank)
+        return joint_model.paper_substeps(h, n, q, qd, sp, p1, p2, free, minv, geometry, constants, u)
+
     def step(self, p1, p2, h, s, sd, spool, u, substeps, atol):
         """(p1, p2, substeps, spool) after h with s, s' held: each chamber's eq. 4-5 solved exactly."""
         vol1, vol2 = self.volumes(s)
@@ -78,6 +84,7 @@ class PaperChambers:
 class GeneralChambers:
     """The general balance (eqs. 4-5 generalized, physics.chambers): valve edges with overlap and transition, spool
     dynamics, leakage, relief, air, hoses, cavitation; integrated by the Rosenbrock W-method of physics.stiff."""
+    joint_substeps = None  # the joint model takes the general loop (fmu_src/hydraulic_cylinder.py)
 
     def __init__(self, par):
         self.par = dict(par)
