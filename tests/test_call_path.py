@@ -1,6 +1,7 @@
 """The master's lean FMI call path (hydrocosim.fmi2.RealGroup): the same results, messages and error naming as
 fmpy's list-converting getReal / setReal, under every algorithm."""
 import dataclasses
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -84,3 +85,22 @@ def test_the_exported_plan_sets_each_unit_once_a_step(fmu_dir, monkeypatch):
         counts.append(calls.count("fmi2SetReal"))
     fed = {c.dst[0] for c in sc.connections}
     assert counts[1] - counts[0] == 20 * len(fed), (counts, fed)
+
+
+def test_the_exported_plan_reads_each_unit_once_a_step(fmu_dir, monkeypatch):
+    """The same plan with every output recorded: what the recorder reads of a unit and its connected outputs come
+    in one fmi2GetReal per unit and step, as libcosim reads them (counted over the 20 steps that a run of 40 has
+    more than one of 20; the stiffness check, which reads its own numbers every 20 steps, off)."""
+    calls = []
+    original = RealGroup._call
+    monkeypatch.setattr(RealGroup, "_call",
+                        lambda self, name: (calls.append((self.instance.name, name)), original(self, name))[1])
+    counts = []
+    for stop in (0.02, 0.04):
+        sc = load_scenario(SEED, stop_time=stop, algorithm="jacobi", extrapolation=0, propagation="after-step")
+        sc = dataclasses.replace(sc, settings=dataclasses.replace(sc.settings, stiffness_check="off"))
+        calls.clear()
+        co_simulate(sc, fmu_dir=fmu_dir)
+        counts.append(Counter(instance for instance, name in calls if name == "fmi2GetReal"))
+    assert {name for name, _ in sc.record} == set(sc.instances)  # each unit recorded and read
+    assert {name: (counts[1][name] - counts[0][name]) / 20 for name in sc.instances} == dict.fromkeys(sc.instances, 1.0)

@@ -82,6 +82,7 @@ class FmuInstance:
         self.messages = [] if log is None else log  # (status, text), possibly shared by the instances of a run
         self.fmu_time = 0.0
         self.inputs_changed = 0  # counts what may change inputs behind a RealGroup's back (RealGroup.set)
+        self.calls = 0  # every FMI call made on the instance: values read are the FMU's own while it stays
         self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=archive.unzip_dir,
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._key = next(_KEYS)
@@ -114,6 +115,7 @@ class FmuInstance:
         return [self.archive.vrs[n] for n in names]
 
     def _timed(self, func, *args):
+        self.calls += 1
         t0 = time.perf_counter()
         logged = len(self.messages)
         try:
@@ -149,6 +151,7 @@ class FmuInstance:
     def call(self, name, *args):
         """The FMI function `name` straight through ctypes on this instance's component (fmpy's wrappers add
         Python calls and conversions); its status, messages and the clock as every other call."""
+        self.calls += 1
         t0, logged = time.perf_counter(), len(self.messages)
         status = self._fmu._functions[name](self._fmu.component, *args)
         self.fmu_time += time.perf_counter() - t0

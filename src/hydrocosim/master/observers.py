@@ -35,14 +35,14 @@ class Recorder(Observer):
             plan.setdefault(inst, ([], []))
             plan[inst][0].append(j)
             plan[inst][1].append(system.instances[inst].vr([var])[0])
-        self.plan = list(plan.items())
+        self.plan = [(inst, cols, system.every_point(inst, vrs)) for inst, (cols, vrs) in plan.items()]
         self.communicated(system, t)
         self.accepted(system, t)
 
     def communicated(self, system, t):
         row = np.empty(len(self.names))
-        for inst, (cols, vrs) in self.plan:
-            row[cols] = system.read(inst, vrs)
+        for inst, cols, positions in self.plan:
+            row[cols] = system.point_values(inst)[positions]
         self.pending = row
 
     def accepted(self, system, t):

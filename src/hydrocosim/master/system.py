@@ -66,6 +66,15 @@ class CoupledSystem:
         self._outputs = {name: by_instance([i for i, c in enumerate(conns) if c.src[0] == name], "src")
                          for name in self.units}
         self._into = {name: [int(i) for _, idx, _ in self._inputs[name] for i in idx] for name in self.units}
+        # what is read of each unit at every communication point (its connected outputs, then what observers
+        # register), in one fmi2GetReal: [value references, their RealGroup or None, FmuInstance.calls after its
+        # last read, the values it read]
+        self._point = {name: [[], None, None, None] for name in self.units}
+        sources = {}
+        for i, c in enumerate(conns):
+            sources.setdefault(c.src[0], []).append(i)
+        self._transfer_plan = [(name, np.array(idx, dtype=int), self.every_point(name, [self.src_vr[i] for i in idx]))
+                               for name, idx in sources.items()]
 
     # -- what an algorithm uses ------------------------------------------------------------------------
     def inputs_of(self, name: str) -> list[int]:
@@ -130,15 +139,35 @@ class CoupledSystem:
         return values
 
     def transfer(self, values: np.ndarray) -> np.ndarray:
-        """Get every connected output first, then set every input (as libcosim does): no feedthrough. The sets
-        are each unit's own input groups, which set_inputs then finds already set where the hold keeps them."""
-        for gets, _ in self.level_plan:
-            for _, idx, group in gets:
-                values[idx] = group.get()
+        """Get every connected output first, then set every input (as libcosim does): no feedthrough. The gets are
+        each unit's point read (one call, shared with the recorder's), the sets each unit's own input groups, which
+        set_inputs then finds already set where the hold keeps them."""
+        for name, idx, positions in self._transfer_plan:
+            values[idx] = self.point_values(name)[positions]
         for name in self.units:
             for _, idx, group in self._inputs[name]:
                 group.set(values[idx])
         return values
+
+    def every_point(self, name: str, vrs: list) -> np.ndarray:
+        """Value references of unit `name` read at every communication point: they join its point read; returns
+        their positions in point_values(name)."""
+        point = self._point[name]
+        wanted = point[0]
+        wanted.extend(vr for vr in dict.fromkeys(vrs) if vr not in wanted)
+        point[1] = None  # the group made anew, with them, at the next read
+        return np.array([wanted.index(vr) for vr in vrs], dtype=int)
+
+    def point_values(self, name: str) -> np.ndarray:
+        """The values of unit `name`'s point read now: one fmi2GetReal, none where no FMI call has reached the unit
+        since the last one (valid until the next point_values of the unit)."""
+        point, fmu = self._point[name], self.instances[name]
+        if point[1] is None:
+            point[1], point[2] = fmu.real_group(point[0]), None
+        if point[2] != fmu.calls:
+            point[3] = point[1].get()
+            point[2] = fmu.calls
+        return point[3]
 
     def read(self, name: str, vrs: list) -> np.ndarray:
         """The values of unit `name`'s value references vrs now (its RealGroup made at the first read)."""
