@@ -23,6 +23,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 from hosts import Env, Probe, as_files, joints, log, machine, mirror_toml, run_libcosim, run_master
 
 from hydrocosim.export import export_osp, plan_export
@@ -31,13 +32,14 @@ from hydrocosim.scenario import load_scenario
 
 
 class ListGroup:
-    """RealGroup's interface through FMU2Slave.getReal / setReal (a list in, a list out, at every call)."""
+    """RealGroup's interface through FMU2Slave.getReal / setReal (a list in, a list out, at every call; the list
+    read made an array, as RealGroup.get returns one)."""
 
     def __init__(self, instance, vrs):
         self.instance, self.vrs = instance, list(vrs)
 
     def get(self):
-        return self.instance.get_real(self.vrs)
+        return np.array(self.instance.get_real(self.vrs))
 
     def set(self, values):
         self.instance.set_real(self.vrs, list(values))

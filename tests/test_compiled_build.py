@@ -114,6 +114,83 @@ def test_compiled_fmu_runs_the_compiled_core_like_the_pure_one(builds, pure_run)
     assert np.array_equal(compiled_values, pure_values)  # bit for bit, as measured (docs/fmus.md)
 
 
+SCALARS = r"""
+import json, math, random, sys, zipfile
+folder = sys.argv[2]
+zipfile.ZipFile(sys.argv[1]).extractall(folder)
+sys.path.insert(0, folder + "/resources")
+import hydrocosim_fmu_core as core
+from hydrocosim_fmu_core.physics import fluid, kinematics, rod, valve
+from hydrocosim.physics import fluid as pure_fluid, kinematics as pure_kinematics, rod as pure_rod, valve as pure_valve
+rng = random.Random(7)
+
+def number(scale=1.0):
+    return rng.choice([0.0, -0.0, 1.0, scale * rng.uniform(-3.0, 3.0), scale * 10.0 ** rng.uniform(-8, 8),
+                       -scale * 10.0 ** rng.uniform(-8, 8)])
+
+def positive(scale=1.0):
+    return scale * 10.0 ** rng.uniform(-3, 3)
+
+def friction():  # a rod speed within a few Stribeck speeds, where exp(-(v / v_S)^2) counts
+    v_stribeck = positive(0.01)
+    return [v_stribeck * rng.uniform(-4.0, 4.0), positive(), positive(), positive(), v_stribeck, positive(1e-3)]
+
+CASES = {  # function name -> arguments
+    "rod.friction_force": friction,
+    "rod.friction_slope": friction,
+    "rod.end_stop_force": lambda: [number(0.1), number(), -0.1, 0.1, positive(1e9), positive(1e5)],
+    "rod.end_stop_damping": lambda: [number(0.1), number(), -0.1, 0.1, positive(1e9), positive(1e5)],
+    "rod.end_stop_damping_slope": lambda: [number(0.1), number(), -0.1, 0.1, positive(1e9), positive(1e5)],
+    "fluid.effective_bulk_modulus": lambda: [number(1e6), positive(1e9), rng.choice([0.0, 0.01, 0.3]), 1.013e5,
+                                             rng.choice([1.0, 1.4, 0.5, 0.25]), rng.choice([0.0, positive(1e9)])],
+    "fluid.effective_bulk_modulus_slope": lambda: [number(1e6), positive(1e9), rng.choice([0.0, 0.01, 0.3]), 1.013e5,
+                                                   rng.choice([1.0, 1.4, 0.5]), rng.choice([0.0, positive(1e9)])],
+    "valve.regularized_orifice_flow": lambda: [positive(1e-5), number(1e6), number(1e6),
+                                               rng.choice([0.0, positive(1e4)])],
+    "valve.regularized_orifice_slope": lambda: [positive(1e-5), number(1e6), number(1e6), positive(1e4)],
+    "valve.transition_pressure": lambda: [rng.choice([0.0, positive(1e-5)]), 0.7, 850.0, positive(1e-5), 10.0],
+    "valve.edge_coefficient": lambda: [0.7, 850.0, rng.choice([0.0, positive(1e-3)]), positive(1e-3), positive(1e6)],
+    "valve.edge_areas": lambda: [number(1e-5), number(1e-6)],
+    "valve.bypass_area": lambda: [number(1e-5), rng.choice([0.0, positive(1e-5)]), positive(1e-5)],
+    "kinematics.rod_force": lambda: [number(1e6), number(1e6), positive(1e-4), positive(1e-4)],
+}
+modules = {"rod": (rod, pure_rod), "fluid": (fluid, pure_fluid), "valve": (valve, pure_valve),
+           "kinematics": (kinematics, pure_kinematics)}
+differ = []
+for name, args in CASES.items():
+    module, function = name.split(".")
+    compiled, pure = (getattr(m, function) for m in modules[module])
+    for _ in range(100000 if module == "rod" else 4000):
+        a = args()
+        results = []
+        for f in (compiled, pure):
+            try:
+                results.append(repr(f(*a)))
+            except (ArithmeticError, ValueError) as error:
+                results.append(type(error).__name__)
+        if results[0] != results[1]:
+            differ.append([name, a, results])
+print(json.dumps({"core": core.core, "files": {m: getattr(mod[0], "__file__", "") for m, mod in modules.items()},
+                  "differ": differ[:5], "count": len(differ)}))
+"""
+
+
+@needs_compiler
+def test_typed_scalar_functions_give_the_pure_ones_bits(builds, tmp_path):
+    """The physics functions typed with C doubles, called in the compiled core and in the pure module on the same
+    random arguments (zeros, signed zeros, magnitudes from 1e-8 to 1e8, whole and fractional exponents): the same
+    value to the last bit, or the same exception. It fails where the C compiler folds pow(x, 2.0) into x * x (about
+    one friction value in 20000 differs then in its last bit)."""
+    _, _, compiled = builds
+    done = subprocess.run([sys.executable, "-c", SCALARS, str(compiled["G1"]), str(tmp_path / "unzipped")],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    said = json.loads(done.stdout.strip().splitlines()[-1])
+    assert said["core"] == "compiled"
+    assert all(path.endswith(build._extension_suffix()) for path in said["files"].values()), said["files"]
+    assert said["count"] == 0, said["differ"]
+
+
 def _rewritten(fmus, folder, change):
     """Copies of the FMU files in folder, each member's bytes through change(member name, bytes)."""
     out = {}

@@ -81,8 +81,10 @@ COMPILED = "_compiled"
 PURE_ENV = "HYDROCOSIM_PURE"  # set (not 0): every build is pure, as with `hydrocosim build --pure`
 # IEEE double semantics as in Python: no contraction into fused multiply-adds, no fast math; Python's
 # division (ZeroDivisionError, the sign of % and //) and indexing
-CORE_CFLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-fwrapv", "-fno-strict-aliasing", "-fPIC", "-shared",
-               "-s")
+# Python's double arithmetic: no fused multiply-add, no fast math, and pow() called as Python calls it (the compiler
+# would take x * x for pow(x, 2.0), which differs from C's pow in the last bit now and then)
+CORE_CFLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-fno-builtin-pow", "-fwrapv", "-fno-strict-aliasing",
+               "-fPIC", "-shared", "-s")
 CYTHON_DIRECTIVES = "language_level=3,cdivision=False,boundscheck=True,wraparound=True,infer_types=False"
 PURE_HINT = f"`hydrocosim build --pure` or {PURE_ENV}=1 builds without trying"
 
