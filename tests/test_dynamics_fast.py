@@ -91,6 +91,11 @@ def test_fast_mass_matrix_and_bias_equal_the_generic_algorithms(n, kind):
             assert relative(minv, np.diag(np.linalg.inv(m_ref))) <= 1e-10
 
 
+def pick(rng, size):
+    """size numbers, each 0.0, -0.0 or uniform in [-3, 3]."""
+    return [float(rng.choice([0.0, -0.0, rng.uniform(-3.0, 3.0)])) for _ in range(size)]
+
+
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 7, unrolled.MAX_LINKS])
 def test_unrolled_planar_recursion_gives_the_loops_bits(n):
     """The generated straight-line recursion against the loop: the same floats, signed zeros included, on
@@ -100,8 +105,7 @@ def test_unrolled_planar_recursion_gives_the_loops_bits(n):
     for chain in (yawed_planar(rng, n), loaded(rng, n, PLANAR)):
         assert chain.recursion is fast
         for _ in range(60):
-            pick = lambda size: [float(rng.choice([0.0, -0.0, rng.uniform(-3.0, 3.0)])) for _ in range(size)]  # noqa: E731
-            q, qd, g = pick(n), pick(n), tuple(pick(2)) + (-9.81,)
+            q, qd, g = pick(rng, n), pick(rng, n), tuple(pick(rng, 2)) + (-9.81,)
             assert repr(fast(chain, q, qd, g)) == repr(dyn.planar_mass_and_bias(chain, q, qd, g))
     longer = yawed_planar(rng, unrolled.MAX_LINKS + 1)
     assert longer.recursion is dyn.planar_mass_and_bias  # beyond MAX_LINKS the loop itself
@@ -118,8 +122,7 @@ def test_unrolled_planar_rate_gives_the_recursions_bits(n):
     for chain in (yawed_planar(rng, n), loaded(rng, n, PLANAR)):
         assert chain.rate is fast
         for _ in range(60):
-            pick = lambda size: [float(rng.choice([0.0, -0.0, rng.uniform(-3.0, 3.0)])) for _ in range(size)]  # noqa: E731
-            y, tau, g = pick(2 * n), pick(n), tuple(pick(2)) + (-9.81,)
+            y, tau, g = pick(rng, 2 * n), pick(rng, n), tuple(pick(rng, 2)) + (-9.81,)
             assert repr(fast(chain, y, tau, g)) == repr(dyn.rate_by_recursion(chain, y, tau, g))
     massless = yawed_planar(rng, n)
     massless = dyn.Chain(massless.offsets, [0.0] * n, massless.coms, [((0.0,) * 3,) * 3] * n, massless.axes)

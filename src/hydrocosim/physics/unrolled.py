@@ -22,24 +22,25 @@ COMPILED = "unrolled_compiled"  # the compiled build's module of them, where the
 def planar_mass_and_bias_for(n):
     """planar_mass_and_bias(chain, q, qd, gravity) -> (M, h) for chains of n links, unrolled (eq. 7): in an FMU of
     the compiled build, this same source compiled with C doubles (hydrocosim.build.unrolled_sources)."""
-    compiled = getattr(sys.modules.get(f"{__package__}.{COMPILED}"), f"planar_mass_and_bias_{n}", None)
-    if compiled is not None:
-        return compiled
-    namespace = {"math": math}
-    exec(compile(planar_source(n), f"<planar_mass_and_bias, {n} links>", "exec"), namespace)  # noqa: S102
-    return namespace["planar_mass_and_bias"]
+    return generated("planar_mass_and_bias", planar_source, n)
 
 
 @functools.cache
 def planar_rate_and_terms_for(n):
     """planar_rate_and_terms(chain, y, tau, gravity) -> (y' = (q', q''), L, h) for chains of n links, unrolled
     (eq. 7 with M = L L^T): in an FMU of the compiled build, this same source compiled with C doubles."""
-    compiled = getattr(sys.modules.get(f"{__package__}.{COMPILED}"), f"planar_rate_and_terms_{n}", None)
+    return generated("planar_rate_and_terms", planar_rate_source, n)
+
+
+def generated(name, source, n):
+    """The function `name` that source(n) defines: the compiled build's <name>_<n> where the FMU's core has it, else
+    the source compiled here."""
+    compiled = getattr(sys.modules.get(f"{__package__}.{COMPILED}"), f"{name}_{n}", None)
     if compiled is not None:
         return compiled
     namespace = {"math": math}
-    exec(compile(planar_rate_source(n), f"<planar_rate_and_terms, {n} links>", "exec"), namespace)  # noqa: S102
-    return namespace["planar_rate_and_terms"]
+    exec(compile(source(n), f"<{name}, {n} links>", "exec"), namespace)  # noqa: S102
+    return namespace[name]
 
 
 def planar_source(n):
