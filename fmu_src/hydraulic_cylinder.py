@@ -309,7 +309,6 @@ class HydraulicCylinder(Slave):
     def verlet_substeps(self, h, n, q, qd, sp, stops=None):
         """step_with_joint's n substeps: (p1, p2, substeps, spool), with self.predicted. stops: (s_min, s_max) to
         give up on (None, nothing changed) at a rod position within h |sd| of one."""
-        a, L, b, d, c = self.geometry
         p1, p2, subs, spool = self.p1, self.p2, self.substeps, self.spool
         whole = None if self.rod_effects else self.chambers.joint_substeps
         if whole is not None:  # the paper's chambers and a bare rod: these substeps in one call, the same bits
@@ -317,6 +316,7 @@ class HydraulicCylinder(Slave):
             p1, p2, q, qd, vol1, vol2 = whole(h, n, q, qd, sp, p1, p2, v["qdd_free"], v["Minv"], self.geometry, v["u"])
             self.predicted = [vol1, vol2, q, qd]
             return p1, p2, subs, spool
+        a, L, b, d, c = self.geometry
         dt = h / n
         s, _ = kin.cylinder_kinematics(q, a, L, b, d, c)
         if stops and within_reach(stops, s, h * abs(sp * qd)):

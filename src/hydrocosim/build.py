@@ -79,10 +79,9 @@ def _stage(model, size, stage, compiled=None):
 # place of the .py (fmu_src/core_package.py) and falls back to the .py, saying so, where they do not load.
 COMPILED = "_compiled"
 PURE_ENV = "HYDROCOSIM_PURE"  # set (not 0): every build is pure, as with `hydrocosim build --pure`
-# IEEE double semantics as in Python: no contraction into fused multiply-adds, no fast math; Python's
-# division (ZeroDivisionError, the sign of % and //) and indexing
-# Python's double arithmetic: no fused multiply-add, no fast math, and pow() called as Python calls it (the compiler
-# would take x * x for pow(x, 2.0), which differs from C's pow in the last bit now and then)
+# IEEE double semantics as in Python: no contraction into fused multiply-adds, no fast math, pow() called as Python
+# calls it (the compiler would take x * x for pow(x, 2.0), which differs from C's pow in the last bit now and then);
+# Python's division (ZeroDivisionError, the sign of % and //) and indexing
 CORE_CFLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-fno-builtin-pow", "-fwrapv", "-fno-strict-aliasing",
                "-fPIC", "-shared", "-s")
 CYTHON_DIRECTIVES = "language_level=3,cdivision=False,boundscheck=True,wraparound=True,infer_types=False"
