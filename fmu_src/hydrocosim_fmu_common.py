@@ -7,6 +7,7 @@ advance (one step); configuration_problem, if the model can be inconsistent at i
 """
 import copy
 import functools
+import hashlib
 import importlib
 import math
 import operator
@@ -94,17 +95,23 @@ def entry_class(entry):
 
 
 def state_to_bytes(state):
-    """fmi2SerializeFMUstate's bytes of an FMU state (pythonfmu's JSON); b"{}" for what is none."""
+    """fmi2SerializeFMUstate's bytes of an FMU state: the SHA-256 of pythonfmu's JSON of it, a space, the JSON (a
+    changed byte that still parses, a key renamed, would restore part of the state); b"{}" for what is none."""
     try:
-        return Fmi2Slave._fmu_state_to_bytes(state)
+        data = Fmi2Slave._fmu_state_to_bytes(state)
     except BaseException:  # noqa: BLE001 - refused when it is restored: not an FMU state
         return b"{}"
+    return hashlib.sha256(data).hexdigest().encode() + b" " + data
 
 
 def state_from_bytes(data):
-    """The FMU state of fmi2DeSerializeFMUstate's bytes; {} (refused by fmi2SetFMUstate) for bytes that are none."""
+    """The FMU state of fmi2DeSerializeFMUstate's bytes; {} (refused by fmi2SetFMUstate) for bytes that are none or
+    not as state_to_bytes wrote them."""
     try:
-        return Fmi2Slave._fmu_state_from_bytes(data)
+        digest, _, payload = bytes(data).partition(b" ")
+        if hashlib.sha256(payload).hexdigest().encode() != digest:
+            return {}
+        return Fmi2Slave._fmu_state_from_bytes(payload)
     except BaseException:  # noqa: BLE001
         return {}
 
@@ -392,7 +399,8 @@ class Slave(Fmi2Slave):
     def _set_fmu_state(self, state):
         """Restore a _get_fmu_state() result, also after a JSON round trip (tuples come back as lists)."""
         if not (isinstance(state, dict) and isinstance(state.get("values"), dict) and
-                set(state["values"]) == set(self.v) and isinstance(state.get("state"), dict)):
+                set(state["values"]) == set(self.v) and isinstance(state.get("state"), dict) and
+                set(state["state"]) == {"error", *self.state_attributes}):
             return self.enter_error(self.time, "fmi2SetFMUstate: not an FMU state of this FMU; nothing restored")
         self.v = dict(state["values"])
         self.error = None

@@ -4,6 +4,7 @@ import pytest
 
 from fmu_helpers import Single
 from hydrocosim.build import build_fmu
+from hydrocosim.fmi2 import FmuCallError
 
 CASES = [
     ("HydraulicCylinder", None, {"p1_0": 2e5}, {"q": 1.396, "qd": 0.05, "u": 3e-8}, ["p1", "p2", "Q", "Qv1"]),
@@ -52,3 +53,23 @@ def test_restore_brings_back_parameter_derived_data(fmu_dir):
         cyl.time = 0.0
         cyl.step(1e-3)
         assert cyl.get("p1") == p1 and cyl.get("s") == pytest.approx(cyl.get("s"))
+
+
+def test_a_serialized_state_with_any_byte_changed_is_refused(fmu_dir):
+    """A serialized state with one byte changed (each byte in turn, xor 0x5A: a key such as "p2" becomes "*2" and still
+    parses) or cut short is no state of the FMU: fmi2SetFMUstate refuses it and restores nothing; the bytes as
+    written restore."""
+    with Single(build_fmu("HydraulicCylinder", None, fmu_dir)) as unit:
+        fmu, state = unit.slave, unit.slave.get_state()
+        blob = fmu.serialize_state(state)
+        corrupted = [blob[:len(blob) // 2]]
+        for i in range(len(blob)):
+            changed = bytearray(blob)
+            changed[i] ^= 0x5A
+            corrupted.append(bytes(changed))
+        for data in corrupted:
+            with pytest.raises(FmuCallError):
+                fmu.set_state(fmu.deserialize_state(data))
+            fmu._fmu.reset()  # out of the error the refusal put the instance in
+        fmu.set_state(fmu.deserialize_state(blob))
+        fmu.free_state(state)
