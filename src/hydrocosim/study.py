@@ -213,7 +213,8 @@ def metric_unit(scenario, spec):
 
 def case_scenario(scenario, values):
     """A copy of the scenario with the case's parameter values; InputError names a value not allowed."""
-    sc = copy.deepcopy(scenario)
+    # the instances' variables are the FMUs' metadata, read only: shared, not copied (most of a copy's time)
+    sc = copy.deepcopy(scenario, {id(inst.variables): inst.variables for inst in scenario.instances.values()})
     for (inst_name, pname), value in values.items():
         inst = sc.instances[inst_name]
         spec = inst.variables[pname].spec

@@ -26,10 +26,10 @@ class Algorithm:
 
     step() uses the CoupledSystem it is given: system.extrapolated(t, h) (the hold rule on past points),
     system.history (the values at past points, hold weights with a fresh end value), system.set_inputs,
-    system.do_step, system.outputs, system.step_all, system.propagate, and system.rollback() to return to the
-    FMU states saved before the step when needs_rollback is True. An FMU that refuses a call raises
-    system FmuError; an algorithm may catch it and retry, or let it end the step (and, if the step control
-    cannot retry it smaller, the run)."""
+    system.do_step, system.outputs (or outputs_into, into an array), system.step_all, system.propagate, and
+    system.rollback() to return to the FMU states saved before the step when needs_rollback is True. An FMU
+    that refuses a call raises system FmuError; an algorithm may catch it and retry, or let it end the step
+    (and, if the step control cannot retry it smaller, the run)."""
 
     needs_rollback = False  # True: the execution saves every FMU's state before each step
     implicit = False  # True: solves the bonds at the interface within a step (no stiffness limit of explicit coupling)

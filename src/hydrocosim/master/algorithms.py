@@ -25,33 +25,39 @@ class GaussSeidel(Algorithm):
     before it (with the past points, by the hold rule) and the extrapolated past of the others."""
 
     sequential = True
-    _feeds = (None, frozenset())  # (the order, the units whose outputs feed a later one in it)
+    _plan = (None, ())  # (the order, its plan)
 
     def step(self, system, t, h):
         hist = system.history
         w_fresh = hist.weights(t, h, fresh=True)
         explicit = system.extrapolated(t, h)
-        held = np.zeros(system.n_connections)
-        fresh, stepped = {}, set()
-        for name in system.order:
-            for i in system.inputs_of(name):
-                held[i] = (w_fresh[0] * fresh[i] + hist.combine(w_fresh[1:], i)
-                           if system.source(i) in stepped and not system.held_at_start(i) else explicit[i])
+        held, fresh, past = np.zeros(system.n_connections), np.zeros(system.n_connections), None
+        for name, from_fresh, from_past, feeds_later in self.plan(system):
+            if len(from_fresh):
+                if past is None:
+                    past = hist.combine(w_fresh[1:])
+                held[from_fresh] = w_fresh[0] * fresh[from_fresh] + past[from_fresh]
+            held[from_past] = explicit[from_past]
             system.set_inputs(name, held, h)
             system.do_step(name, t, h)
-            stepped.add(name)
-            if name in self.feeds_later(system):  # the last units' outputs are read at the communication point
-                fresh.update(system.outputs(name))
+            if feeds_later:  # the last units' outputs are read at the communication point
+                system.outputs_into(name, fresh)
         return StepResult(held)
 
-    def feeds_later(self, system):
-        """The units whose outputs feed a unit later in the order (kept per order)."""
+    def plan(self, system):
+        """Per unit in the order (kept per order): its inputs held from fresh outputs (their source stepped before
+        it, not read at the step's start), those held from the past, and whether its outputs feed a later unit."""
         order = tuple(system.order)
-        if self._feeds[0] != order:
+        if self._plan[0] != order:
             rank = {name: k for k, name in enumerate(order)}
-            self._feeds = (order, {system.source(i) for name in order for i in system.inputs_of(name)
-                                   if rank.get(system.source(i), len(order)) < rank[name]})
-        return self._feeds[1]
+            fresh = [[i for i in system.inputs_of(name) if rank.get(system.source(i), len(order)) < rank[name]
+                      and not system.held_at_start(i)] for name in order]
+            feeding = {system.source(i) for name in order for i in system.inputs_of(name)
+                       if rank.get(system.source(i), len(order)) < rank[name]}
+            self._plan = (order, [(name, np.array(f, dtype=int),
+                                   np.array([i for i in system.inputs_of(name) if i not in f], dtype=int),
+                                   name in feeding) for name, f in zip(order, fresh)])
+        return self._plan[1]
 
 
 class Iterative(Algorithm):

@@ -117,6 +117,11 @@ class CoupledSystem:
             out.update(zip(idx.tolist(), group.get().tolist()))
         return out
 
+    def outputs_into(self, name: str, values: np.ndarray) -> None:
+        """values[connection] = unit `name`'s connected outputs, as they are now."""
+        for _, idx, group in self._outputs[name]:
+            values[idx] = group.get()
+
     def step_all(self, held: np.ndarray, t: float, h: float) -> None:
         """Every unit stepped from t with its inputs held at held (Jacobi order: as declared)."""
         for name in self.units:
