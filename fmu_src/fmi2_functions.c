@@ -14,7 +14,8 @@
  * static destructors have already freed it (a use-after-free at exit, seen as heap corruption). An exit
  * handler registered after the binary is loaded runs before those destructors and empties the pointer
  * properly (finalizePythonInterpreter), so both later resets find nothing to free.
- * Everything else passes through unchanged.
+ * Speed: fmi2GetReal, fmi2SetReal and fmi2DoStep call the model's Python methods directly (slave_calls.c);
+ * everything else passes through unchanged.
  * Built by hydrocosim.build with the host's C compiler; without one the FMU is pythonfmu's alone. */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -26,6 +27,7 @@
 
 #include "fmi2Functions.h"
 #include "python_runtime.h"
+#include "slave_calls.h"
 
 #define INNER_SUFFIX "_pythonfmu.so"
 
@@ -78,6 +80,8 @@ typedef struct {
     fmi2CallbackFunctions mine;
     int error_logged; /* an fmi2Error or fmi2Fatal message during the current call */
     int logging_on;   /* the host's loggingOn / fmi2SetDebugLogging */
+    SlaveCalls direct; /* the model's methods, called without pythonfmu's binary */
+    char name[256];    /* the instance name, for the model object pythonfmu makes anew at fmi2Reset */
 } Instance;
 
 static void *symbol(const char *name)
@@ -270,6 +274,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                                   self->host.stepFinished, self};
     memcpy(&self->mine, &mine, sizeof mine);
     self->logging_on = loggingOn;
+    snprintf(self->name, sizeof self->name, "%s", instanceName ? instanceName : "");
     python_runtime_enter_thread();
     self->inner = api.instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &self->mine, visible,
                                   fmi2True);
@@ -277,6 +282,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free(self);
         return NULL;
     }
+    slave_calls_attach(&self->direct, instanceName, note_message, self);
     return self;
 }
 
@@ -285,6 +291,8 @@ void fmi2FreeInstance(fmi2Component c)
     Instance *self = (Instance *)c;
     if (self == NULL)
         return;
+    python_runtime_enter_thread();
+    slave_calls_detach(&self->direct);
     if (self->inner != NULL)
         api.freeInstance(self->inner);
     free(self);
@@ -296,6 +304,8 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const 
     self->logging_on = on;
     if (!on) /* pythonfmu keeps logging everything, so that errors are still seen */
         return fmi2OK;
+    if (n > 0) /* categories chosen: every call through pythonfmu, which logs by them */
+        slave_calls_detach(&self->direct);
     PASS(setDebugLogging, on, n, categories);
 }
 
@@ -316,7 +326,17 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 CALL(EnterInitializationMode, enterInitializationMode)
 CALL(ExitInitializationMode, exitInitializationMode)
 CALL(Terminate, terminate)
-CALL(Reset, reset)
+
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    INSTANCE(c);
+    int direct = slave_calls_on(&self->direct);
+    slave_calls_detach(&self->direct);
+    fmi2Status status = finish(self, api.reset(self->inner));
+    if (direct) /* pythonfmu made the model object anew */
+        slave_calls_attach(&self->direct, self->name, note_message, self);
+    return status;
+}
 
 #define GET_SET(Name, member, Type)                                                                  \
     fmi2Status fmi2Get##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, Type value[]) \
@@ -330,7 +350,22 @@ CALL(Reset, reset)
         INSTANCE(c);                                                                                 \
         PASS(set##member, vr, nvr, value);                                                           \
     }
-GET_SET(Real, Real, fmi2Real)
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    INSTANCE(c);
+    if (slave_calls_on(&self->direct))
+        return finish(self, slave_calls_get_real(&self->direct, vr, nvr, value));
+    PASS(getReal, vr, nvr, value);
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    INSTANCE(c);
+    if (slave_calls_on(&self->direct))
+        return finish(self, slave_calls_set_real(&self->direct, vr, nvr, value));
+    PASS(setReal, vr, nvr, value);
+}
+
 GET_SET(Integer, Integer, fmi2Integer)
 GET_SET(Boolean, Boolean, fmi2Boolean)
 GET_SET(String, String, fmi2String)
@@ -397,6 +432,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     INSTANCE(c);
+    if (slave_calls_on(&self->direct))
+        return finish(self, slave_calls_do_step(&self->direct, currentCommunicationPoint, communicationStepSize));
     PASS(doStep, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint);
 }
 

@@ -12,6 +12,9 @@ import importlib
 import math
 import operator
 import sys
+import threading
+import types
+import weakref
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
 
@@ -62,6 +65,20 @@ def entry_instance(entry, kwargs):
 
 
 _ENTRY_CLASSES = {}  # entry script name -> pythonfmu's class of that FMU
+
+HANDOFF = "hydrocosim_fmu_handoff"
+
+
+def handoff():
+    """Where the FMU's C layer (slave_calls.c) finds the instance pythonfmu has just made on this thread, to call
+    its get_real, set_real and do_step itself: a thread-local in a module of its own, one per process whichever
+    copy of this module (another FMU's resources) made the instance."""
+    module = sys.modules.get(HANDOFF)
+    if module is None:
+        made = types.ModuleType(HANDOFF)
+        made.local = threading.local()
+        module = sys.modules.setdefault(HANDOFF, made)
+    return module.local
 
 
 def hold(namespace):
@@ -193,7 +210,6 @@ class Slave(Fmi2Slave):
     TIME_TOLERANCE = (1e-6, 1e-13)  # a doStep's time point: the last one plus its step, to 1e-6 step + 1e-13 t
     # what a host runs with nothing set: the paper's example, 4 s at 1 ms
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=4.0, step_size=1e-3)
-
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._checked = {}  # (kind, setting, value references) -> what _check found for them
@@ -204,6 +220,7 @@ class Slave(Fmi2Slave):
         if fallback:  # a compiled build whose compiled physics did not import: said once, by every instance
             self.log(f"{self.instance_name}: the compiled physics modules did not import ({fallback}): running the "
                      "pure Python ones", Fmi2Status.warning)
+        handoff().instantiated = weakref.ref(self)  # for the FMU's C layer
 
     # -- the hooks of a model ------------------------------------------------------------------------
     def derive(self):

@@ -212,7 +212,7 @@ def compile_core(key, out_dir):
     return out
 
 
-STATUS_LAYER = ("fmi2_functions.c", "python_runtime.c", "python_runtime.h")
+STATUS_LAYER = ("fmi2_functions.c", "python_runtime.c", "python_runtime.h", "slave_calls.c", "slave_calls.h")
 LINUX_BINARIES = "binaries/linux64"
 RUNTIME_FILE = "python_runtime.txt"
 
