@@ -28,7 +28,8 @@ static struct {
     int (*is_initialized)(void);
     int (*ensure)(void);
     void (*release)(int);
-    PyObject *(*import)(const char *);
+    PyObject *(*modules)(void);
+    PyObject *(*dict_get)(PyObject *, const char *);
     PyObject *(*attr)(PyObject *, const char *);
     PyObject *(*call)(PyObject *, PyObject *, PyObject *);
     PyObject *(*tuple_new)(Py_ssize_t);
@@ -45,6 +46,8 @@ static struct {
     int (*is_true)(PyObject *);
     const char *(*utf8)(PyObject *);
     PyObject *(*occurred)(void);
+    void (*fetch)(PyObject **, PyObject **, PyObject **);
+    PyObject *(*str)(PyObject *);
     void (*clear)(void);
     void (*incref)(PyObject *);
     void (*decref)(PyObject *);
@@ -61,7 +64,8 @@ static void resolve(void)
     R(is_initialized, Py_IsInitialized);
     R(ensure, PyGILState_Ensure);
     R(release, PyGILState_Release);
-    R(import, PyImport_ImportModule);
+    R(modules, PyImport_GetModuleDict);
+    R(dict_get, PyDict_GetItemString);
     R(attr, PyObject_GetAttrString);
     R(call, PyObject_Call);
     R(tuple_new, PyTuple_New);
@@ -78,6 +82,8 @@ static void resolve(void)
     R(is_true, PyObject_IsTrue);
     R(utf8, PyUnicode_AsUTF8);
     R(occurred, PyErr_Occurred);
+    R(fetch, PyErr_Fetch);
+    R(str, PyObject_Str);
     R(clear, PyErr_Clear);
     R(incref, Py_IncRef);
     R(decref, Py_DecRef);
@@ -114,7 +120,7 @@ void slave_calls_attach(SlaveCalls *s, const char *name, fmi2CallbackLogger note
     s->env = env;
     snprintf(s->name, sizeof s->name, "%s", name ? name : "");
     int gil = py.ensure();
-    PyObject *module = py.import("hydrocosim_fmu_handoff");
+    PyObject *module = py.dict_get(py.modules(), "hydrocosim_fmu_handoff"); /* borrowed; nothing imported */
     static const char *const handoff[] = {"local", "instantiated"};
     PyObject *ref = module ? attr_path(module, handoff, 2) : NULL;
     PyObject *none = py.tuple_new(0);
@@ -134,7 +140,7 @@ void slave_calls_attach(SlaveCalls *s, const char *name, fmi2CallbackLogger note
     }
     if (py.occurred())
         py.clear();
-    py.decref(own), py.decref(slave), py.decref(none), py.decref(ref), py.decref(module);
+    py.decref(own), py.decref(slave), py.decref(none), py.decref(ref);
     py.release(gil);
 }
 
@@ -212,12 +218,19 @@ static void drain(SlaveCalls *s)
         py.clear();
 }
 
-/* a Python exception out of a model method (the template lets none out): fmi2Fatal, as pythonfmu makes it */
+/* a Python exception out of a model method (the template lets none out): fmi2Fatal, as pythonfmu makes it, with
+ * the exception's type and text */
 static fmi2Status raised(SlaveCalls *s, const char *function)
 {
+    PyObject *type = NULL, *value = NULL, *trace = NULL;
+    py.fetch(&type, &value, &trace);
+    PyObject *name = type ? py.attr(type, "__name__") : NULL;
+    PyObject *text = value ? py.str(value) : NULL;
+    const char *a = name ? py.utf8(name) : NULL, *b = text ? py.utf8(text) : NULL;
+    s->note(s->env, s->name, fmi2Fatal, "logStatusFatal", "%s: the model's Python method raised %s: %s", function,
+            a ? a : "an exception", b ? b : "");
+    py.decref(name), py.decref(text), py.decref(type), py.decref(value), py.decref(trace);
     py.clear();
-    s->note(s->env, s->name, fmi2Fatal, "logStatusFatal", "%s: the model's Python method raised an exception",
-            function);
     return fmi2Fatal;
 }
 
@@ -230,8 +243,11 @@ fmi2Status slave_calls_get_real(SlaveCalls *s, const fmi2ValueReference vr[], si
     if (out == NULL) {
         status = raised(s, "fmi2GetReal");
     } else {
-        if (py.list_size(out) != (Py_ssize_t)nvr) {
-            status = raised(s, "fmi2GetReal");
+        if (py.list_size(out) != (Py_ssize_t)nvr) { /* not a list of nvr values */
+            py.clear();
+            s->note(s->env, s->name, fmi2Fatal, "logStatusFatal", "%s", "fmi2GetReal: the model's get_real "
+                    "returned no list of as many values as value references");
+            status = fmi2Fatal;
         } else {
             for (size_t i = 0; i < nvr; i++) {
                 double x = py.float_as(py.list_get(out, (Py_ssize_t)i));

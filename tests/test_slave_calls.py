@@ -109,3 +109,30 @@ def test_the_direct_calls_give_pythonfmus_statuses_values_and_messages(fmu_dir, 
     assert statuses["unknown"] == statuses["set an output"] == statuses["step off the grid"] == 3  # fmi2Error
     assert statuses["step with NaN"] == 3 and statuses["restore"] == 0 and statuses["reset"] == 0
     assert any(messages for what, _, _, messages in direct if what == "unknown")  # the refusal says why
+
+
+def test_a_model_method_that_raises_is_fmi2fatal_with_a_message_and_the_host_lives_on(fmu_dir, monkeypatch):
+    """pythonfmu's answer to a Python exception out of a model method, on the direct path too (the template lets
+    none out; here get_real is replaced by one that raises before the instance is made)."""
+    path = build_fmu("HydraulicCylinder", None, fmu_dir)
+    archive = FmuArchive(path)
+    try:
+        first = FmuInstance(archive, "first")
+        cls = type(sys.modules["hydrocosim_fmu_handoff"].local.instantiated())
+        first.free()
+
+        def broken(self, vrs):
+            raise RuntimeError("broken on purpose")
+        monkeypatch.setattr(cls, "get_real", broken)
+        fmu = FmuInstance(archive, "unit")
+        try:
+            status, _ = get(fmu, [archive.vrs["s"]])
+            assert status == 4  # fmi2Fatal
+            assert any(s == "FATAL" and "fmi2GetReal" in m and "RuntimeError: broken on purpose" in m
+                       for s, m in fmu.messages), fmu.messages
+        finally:
+            monkeypatch.undo()
+            fmu._alive = False  # after fmi2Fatal only fmi2FreeInstance is allowed
+            fmu._fmu.freeInstance()
+    finally:
+        archive.close()
