@@ -210,6 +210,7 @@ class Slave(Fmi2Slave):
     TIME_TOLERANCE = (1e-6, 1e-13)  # a doStep's time point: the last one plus its step, to 1e-6 step + 1e-13 t
     # what a host runs with nothing set: the paper's example, 4 s at 1 ms
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=4.0, step_size=1e-3)
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._checked = {}  # (kind, setting, value references) -> what _check found for them
