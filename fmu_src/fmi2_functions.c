@@ -81,7 +81,6 @@ typedef struct {
     int error_logged; /* an fmi2Error or fmi2Fatal message during the current call */
     int logging_on;   /* the host's loggingOn / fmi2SetDebugLogging */
     SlaveCalls direct; /* the model's methods, called without pythonfmu's binary */
-    char name[256];    /* the instance name, for the model object pythonfmu makes anew at fmi2Reset */
 } Instance;
 
 static void *symbol(const char *name)
@@ -274,7 +273,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                                   self->host.stepFinished, self};
     memcpy(&self->mine, &mine, sizeof mine);
     self->logging_on = loggingOn;
-    snprintf(self->name, sizeof self->name, "%s", instanceName ? instanceName : "");
     python_runtime_enter_thread();
     self->inner = api.instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &self->mine, visible,
                                   fmi2True);
@@ -334,7 +332,7 @@ fmi2Status fmi2Reset(fmi2Component c)
     slave_calls_detach(&self->direct);
     fmi2Status status = finish(self, api.reset(self->inner));
     if (direct) /* pythonfmu made the model object anew */
-        slave_calls_attach(&self->direct, self->name, note_message, self);
+        slave_calls_attach(&self->direct, self->direct.name, note_message, self);
     return status;
 }
 

@@ -109,6 +109,8 @@ static PyObject *attr_path(PyObject *o, const char *const names[], int n)
 
 void slave_calls_attach(SlaveCalls *s, const char *name, fmi2CallbackLogger note, void *env)
 {
+    char own_copy[sizeof s->name]; /* name may be s->name itself (fmi2Reset) */
+    snprintf(own_copy, sizeof own_copy, "%s", name ? name : "");
     memset(s, 0, sizeof *s);
     const char *off = getenv("HYDROCOSIM_DIRECT_CALLS");
     if (off != NULL && strcmp(off, "0") == 0)
@@ -118,7 +120,7 @@ void slave_calls_attach(SlaveCalls *s, const char *name, fmi2CallbackLogger note
         return;
     s->note = note;
     s->env = env;
-    snprintf(s->name, sizeof s->name, "%s", name ? name : "");
+    memcpy(s->name, own_copy, sizeof s->name);
     int gil = py.ensure();
     PyObject *module = py.dict_get(py.modules(), "hydrocosim_fmu_handoff"); /* borrowed; nothing imported */
     static const char *const handoff[] = {"local", "instantiated"};
@@ -155,7 +157,9 @@ void slave_calls_detach(SlaveCalls *s)
     }
     for (int k = 0; k < SLAVE_CALLS_CACHED; k++)
         free(s->cached[k].vr);
-    memset(s, 0, sizeof *s);
+    memset(s->cached, 0, sizeof s->cached); /* the name, logger and env stay, for attaching again */
+    s->get_real = s->set_real = s->do_step = s->log_queue = NULL;
+    s->next = 0;
 }
 
 /* (vrs,) for a value-reference list, the tuple vrs itself in *vrs; kept for the instance's next calls */
@@ -268,8 +272,8 @@ fmi2Status slave_calls_get_real(SlaveCalls *s, const fmi2ValueReference vr[], si
 fmi2Status slave_calls_set_real(SlaveCalls *s, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
     int gil = py.ensure();
-    PyObject *vrs, *ok = vr_args(s, vr, nvr, &vrs);
-    PyObject *values = ok ? py.list_new((Py_ssize_t)nvr) : NULL;
+    PyObject *vrs, *cached = vr_args(s, vr, nvr, &vrs);
+    PyObject *values = cached ? py.list_new((Py_ssize_t)nvr) : NULL;
     for (size_t i = 0; values != NULL && i < nvr; i++) {
         PyObject *x = py.float_from(value[i]);
         if (x == NULL || py.list_set(values, (Py_ssize_t)i, x) != 0) {

@@ -26,7 +26,7 @@ typedef struct {
 /* Right after pythonfmu instantiated `name` (or reset it): find its model object. No-op where it is not found. */
 void slave_calls_attach(SlaveCalls *s, const char *name, fmi2CallbackLogger note, void *env);
 
-/* Before pythonfmu frees or resets the instance: the references released. */
+/* Before pythonfmu frees or resets the instance: the references released (the name stays). */
 void slave_calls_detach(SlaveCalls *s);
 
 /* Whether the calls below may be used for this instance. */

@@ -50,13 +50,15 @@ class GaussSeidel(Algorithm):
         order = tuple(system.order)
         if self._plan[0] != order:
             rank = {name: k for k, name in enumerate(order)}
-            fresh = [[i for i in system.inputs_of(name) if rank.get(system.source(i), len(order)) < rank[name]
-                      and not system.held_at_start(i)] for name in order]
-            feeding = {system.source(i) for name in order for i in system.inputs_of(name)
-                       if rank.get(system.source(i), len(order)) < rank[name]}
-            self._plan = (order, [(name, np.array(f, dtype=int),
-                                   np.array([i for i in system.inputs_of(name) if i not in f], dtype=int),
-                                   name in feeding) for name, f in zip(order, fresh)])
+            earlier = {name: [i for i in system.inputs_of(name) if rank.get(system.source(i), len(order)) < rank[name]]
+                       for name in order}  # inputs from units stepped before
+            feeding = {system.source(i) for inputs in earlier.values() for i in inputs}
+            plan = []
+            for name in order:
+                fresh = [i for i in earlier[name] if not system.held_at_start(i)]
+                past = [i for i in system.inputs_of(name) if i not in fresh]
+                plan.append((name, np.array(fresh, dtype=int), np.array(past, dtype=int), name in feeding))
+            self._plan = (order, plan)
         return self._plan[1]
 
 
