@@ -192,17 +192,9 @@ class HydraulicCylinder(Slave):
     def joint_damping(self, s, sp):
         """v -> (Q_v, dQ_v/dv): the rod's velocity-dependent forces (friction, the end stops' dampers) on the
         joint at rod position s, as a function of the joint rate v."""
-        v, args = self.v, self.friction_args()
-        stops = (s, v["s_min"], v["s_max"], v["k_stop"], v["c_stop"]) if v["end_stops"] else None
-
-        def force(rate):
-            sd = sp * rate
-            n, dn = -rod.friction_force(sd, *args), -rod.friction_slope(sd, *args)
-            if stops:
-                n += rod.end_stop_damping(stops[0], sd, *stops[1:])
-                dn += rod.end_stop_damping_slope(stops[0], sd, *stops[1:])
-            return n * sp, dn * sp * sp
-        return force
+        v = self.v
+        stops = (v["s_min"], v["s_max"], v["k_stop"], v["c_stop"]) if v["end_stops"] else None
+        return rod.JointDamping(s, sp, self.friction_args(), stops)
 
     def advance(self, current_time, step_size):
         v = self.v

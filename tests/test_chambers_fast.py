@@ -258,6 +258,32 @@ def held_balance(par, s, sd, spool, u):
     return f, linearization
 
 
+def test_the_two_state_step_gives_the_n_state_steps_bits():
+    """rosenbrock23_pair_step against rosenbrock23_fsal_step (lu_factor, lu_solve) on random two-state problems:
+    pivoting either way, zero and signed-zero entries: the same values to the last bit (repr),
+    or the same error. It fails where a sum is grouped otherwise (checked: the third stage's right-hand side)."""
+    rng = random.Random(3)
+
+    def f(t, y):
+        return [-3e3 * y[0] + 1e2 * y[1] + t, 2e2 * y[0] - 5e4 * y[1] - 0.0]
+
+    def pick():
+        return rng.choice([0.0, -0.0, 1.0, rng.uniform(-1.0, 1.0), rng.uniform(-1e6, 1e6), 1e-300])
+    swapped = 0
+    for _ in range(20000):
+        jac, y, ft, f0 = [[pick(), pick()], [pick(), pick()]], [pick(), pick()], [pick(), pick()], [pick(), pick()]
+        h = rng.choice([1e-3, 1e-5, 0.3])
+        said = []
+        for step in (stiff.rosenbrock23_fsal_step, stiff.rosenbrock23_pair_step):
+            try:
+                said.append(repr(step(f, 0.0, y, h, jac, ft, f0)))
+            except ArithmeticError as error:
+                said.append(repr(error))
+        assert said[0] == said[1], (jac, y, ft, f0, h)
+        swapped += abs(h * stiff._D * jac[1][0]) > abs(1.0 - h * stiff._D * jac[0][0])
+    assert swapped > 1000, swapped  # the pivoting taken both ways
+
+
 @pytest.mark.parametrize("valve_order", [0, 1, 2])
 def test_fsal_integration_against_radau_and_its_evaluation_count(valve_order):
     """The general balance with held inputs over 5 ms (the excavator boom's cylinder data, every chamber

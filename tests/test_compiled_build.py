@@ -115,13 +115,15 @@ def test_compiled_fmu_runs_the_compiled_core_like_the_pure_one(builds, pure_run)
 
 
 SCALARS = r"""
-import json, math, random, sys, zipfile
+import json, math, random, sys, types, zipfile
 folder = sys.argv[2]
 zipfile.ZipFile(sys.argv[1]).extractall(folder)
 sys.path.insert(0, folder + "/resources")
 import hydrocosim_fmu_core as core
-from hydrocosim_fmu_core.physics import fluid, kinematics, rod, valve
+from hydrocosim_fmu_core.physics import chambers, fluid, kinematics, rod, stiff, valve
 from hydrocosim.physics import fluid as pure_fluid, kinematics as pure_kinematics, rod as pure_rod, valve as pure_valve
+from hydrocosim.physics import chambers as pure_chambers, stiff as pure_stiff
+from hydrocosim.models import MODELS
 rng = random.Random(7)
 
 def number(scale=1.0):
@@ -134,6 +136,29 @@ def positive(scale=1.0):
 def friction():  # a rod speed within a few Stribeck speeds, where exp(-(v / v_S)^2) counts
     v_stribeck = positive(0.01)
     return [v_stribeck * rng.uniform(-4.0, 4.0), positive(), positive(), positive(), v_stribeck, positive(1e-3)]
+
+BASE = dict({var.name: var.start for var in MODELS["HydraulicCylinder"].declare()}, F1=0.0143, F2=0.0124, V1=0.0099,
+            V2=0.0087, E=1.4e9, p_supply=2e7, p_tank=5e5, V_line1=2e-3, V_line2=2e-3, E_line=5e9, air_fraction=0.005,
+            p_relief1=2.8e7, p_relief2=2.8e7, G_relief=1e-8, G_int=1e-13, G_ext1=1e-14, tau_valve=0.02,
+            omega_valve=300.0, zeta_valve=0.7, Q_rated=2.5e-3, u_rated=1e-4, dp_rated=1e6, overlap=1e-6)
+
+def balance():  # the general chamber balance's arguments, its switches drawn (the excavator's cylinder data)
+    par = dict(BASE, valve_order=rng.choice([0, 1, 2]), cavitation=rng.choice([0, 1]), check_valve=rng.choice([0, 1]),
+               flow_sharing=rng.choice([0, 1]), p_LS_max=rng.choice([0.0, positive(1e7)]),
+               V_dead=rng.choice([0.0, 1e-3]), Re_crit=rng.choice([0.0, 10.0]), p_transition=rng.choice([0.0, 1e4]),
+               u_sat=rng.choice([0.0, 5e-5]))
+    spool = [number(1e-5), number(1e-3)][:par["valve_order"]]
+    return [[number(1e7), number(1e7)], number(0.1), number(), spool, number(1e-5), par]
+
+def pair():  # a step of the two-state W-method on a linear f: pivots either way, zero and signed-zero entries
+    return [lambda t, y: [-3e3 * y[0] + 1e2 * y[1] + t, 2e2 * y[0] - 5e4 * y[1] - 0.0], number(),
+            [number(1e6), number(1e6)], rng.choice([1e-3, 1e-5, positive()]),
+            [[number(1e6), number(1e6)], [number(1e6), number(1e6)]], [number(), number()], [number(1e6), number(1e6)]]
+
+def damped():  # a kick's v_free and weight, then JointDamping's arguments and a joint rate
+    fr = friction()
+    stops = rng.choice([None, (-0.1, 0.1, positive(1e9), positive(1e5))])
+    return [fr[0] * rng.uniform(-3.0, 3.0), positive(1e-3), number(0.1), rng.uniform(-2.0, 2.0), fr[1:], stops, fr[0]]
 
 CASES = {  # function name -> arguments
     "rod.friction_force": friction,
@@ -153,14 +178,25 @@ CASES = {  # function name -> arguments
     "valve.edge_areas": lambda: [number(1e-5), number(1e-6)],
     "valve.bypass_area": lambda: [number(1e-5), rng.choice([0.0, positive(1e-5)]), positive(1e-5)],
     "kinematics.rod_force": lambda: [number(1e6), number(1e6), positive(1e-4), positive(1e-4)],
+    "chambers.chamber_rates": balance,
+    "chambers.chamber_linearization": balance,
+    "stiff.rosenbrock23_pair_step": pair,
+    "kick.damping": lambda: damped()[2:],
+    "kick.kick": damped,
 }
+
+def kicks(m):  # the rod's damping force and the backward-Euler kick under it
+    return types.SimpleNamespace(damping=lambda s, sp, fr, stops, rate: m.JointDamping(s, sp, fr, stops)(rate),
+                                 kick=lambda v, w, s, sp, fr, stops, _: m.dissipative_kick(
+                                     v, w, m.JointDamping(s, sp, fr, stops)))
 modules = {"rod": (rod, pure_rod), "fluid": (fluid, pure_fluid), "valve": (valve, pure_valve),
-           "kinematics": (kinematics, pure_kinematics)}
+           "kinematics": (kinematics, pure_kinematics), "chambers": (chambers, pure_chambers),
+           "stiff": (stiff, pure_stiff), "kick": (kicks(rod), kicks(pure_rod))}
 differ = []
 for name, args in CASES.items():
     module, function = name.split(".")
     compiled, pure = (getattr(m, function) for m in modules[module])
-    for _ in range(100000 if module == "rod" else 4000):
+    for _ in range(100000 if module == "rod" else 20000 if module == "kick" else 4000):
         a = args()
         results = []
         for f in (compiled, pure):
@@ -170,14 +206,16 @@ for name, args in CASES.items():
                 results.append(type(error).__name__)
         if results[0] != results[1]:
             differ.append([name, a, results])
-print(json.dumps({"core": core.core, "files": {m: getattr(mod[0], "__file__", "") for m, mod in modules.items()},
+print(json.dumps({"core": core.core, "files": {m: getattr(mod[0], "__file__", "") for m, mod in modules.items()
+                            if m != "kick"},
                   "differ": differ[:5], "count": len(differ)}))
 """
 
 
 @needs_compiler
 def test_typed_scalar_functions_give_the_pure_ones_bits(builds, tmp_path):
-    """The physics functions typed with C doubles, called in the compiled core and in the pure module on the same
+    """The physics functions typed with C doubles (with the general chamber balance and the two-state W-method step),
+    called in the compiled core and in the pure module on the same
     random arguments (zeros, signed zeros, magnitudes from 1e-8 to 1e8, whole and fractional exponents): the same
     value to the last bit, or the same exception. It fails where the C compiler folds pow(x, 2.0) into x * x (about
     one friction value in 20000 differs then in its last bit)."""

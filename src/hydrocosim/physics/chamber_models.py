@@ -7,7 +7,7 @@ set with supply(ps) where a HydraulicSupply feeds the valve.
 """
 import math
 
-from . import chambers, fluid, joint_model, stiff, valve
+from . import chambers, joint_model, stiff, valve
 from . import hydraulics as hyd
 from . import supply as sup
 
@@ -106,9 +106,7 @@ class GeneralChambers:
 
     def moduli(self, p1, p2):
         """Each chamber's effective bulk modulus: the oil's with air and hose compliance."""
-        par = self.par
-        mod = (par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
-        return fluid.effective_bulk_modulus(p1, *mod), fluid.effective_bulk_modulus(p2, *mod)
+        return chambers.bulk_modulus(p1, self.par), chambers.bulk_modulus(p2, self.par)
 
     def spool_at(self, spool, u, t):
         """The spool states a time t after `spool` under the held command u."""

@@ -128,15 +128,25 @@ def flows(p, spool, u, par):
             "x": x}
 
 
+def bulk_modulus(p, par):
+    """A chamber's effective bulk modulus at pressure p: the oil's with its air and the hose's compliance."""
+    return fluid.effective_bulk_modulus(p, par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
+
+
+def bulk_modulus_slope(p, par):
+    """d(bulk_modulus)/dp."""
+    return fluid.effective_bulk_modulus_slope(p, par["E"], par["air_fraction"], par["p_atm"], par["kappa"],
+                                              par["E_line"])
+
+
 def chamber_rates(p, s, sd, spool, u, par):
     """(dp1/dt, dp2/dt) at rod position s and velocity sd, spool states `spool`, command u."""
     p1, p2 = p[0], p[1]
     qv1, qv2, l1, l2, _, r1, r2 = _all_flows(p1, p2, spool_opening(spool, u, par), par)
     n1, n2 = net_valve_inflows(qv1, qv2, l1, l2, r1, r2)
     vol1, vol2 = volumes(s, par)
-    mod = (par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
-    dp1 = fluid.effective_bulk_modulus(p1, *mod) / vol1 * (n1 - par["F1"] * sd)
-    dp2 = fluid.effective_bulk_modulus(p2, *mod) / vol2 * (n2 + par["F2"] * sd)
+    dp1 = bulk_modulus(p1, par) / vol1 * (n1 - par["F1"] * sd)
+    dp2 = bulk_modulus(p2, par) / vol2 * (n2 + par["F2"] * sd)
     if par["cavitation"]:
         dp1 = fluid.cavitation_rate(p1, dp1, par["p_vapor"])
         dp2 = fluid.cavitation_rate(p2, dp2, par["p_vapor"])
@@ -209,9 +219,8 @@ def chamber_linearization(p, s, sd, spool, u, par):
     n1, n2 = net_valve_inflows(qv1, qv2, l1, l2, r1, r2)
     n1, n2 = n1 - par["F1"] * sd, n2 + par["F2"] * sd
     dn11, dn22 = net_inflow_slopes(g1, g2, p1, p2, par)
-    mod = (par["E"], par["air_fraction"], par["p_atm"], par["kappa"], par["E_line"])
-    e1, e2 = fluid.effective_bulk_modulus(p1, *mod), fluid.effective_bulk_modulus(p2, *mod)
-    de1, de2 = fluid.effective_bulk_modulus_slope(p1, *mod), fluid.effective_bulk_modulus_slope(p2, *mod)
+    e1, e2 = bulk_modulus(p1, par), bulk_modulus(p2, par)
+    de1, de2 = bulk_modulus_slope(p1, par), bulk_modulus_slope(p2, par)
     xd = spool_rates(spool, u, par)[0] * valve.saturation_slope(spool[0], par["u_sat"]) if spool_states(par) else 0.0
     rows = [[(de1 * n1 + e1 * dn11) / vol1, e1 * gi / vol1], [e2 * gi / vol2, (de2 * n2 + e2 * dn22) / vol2]]
     dfdt = [e1 / vol1 * dx1 * xd, e2 / vol2 * dx2 * xd]

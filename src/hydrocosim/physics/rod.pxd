@@ -17,3 +17,11 @@ cpdef double end_stop_damping_slope(double s, double sd, double s_min, double s_
                v=cython.double, f=cython.double, df=cython.double, g=cython.double, f1=cython.double,
                df1=cython.double, g1=cython.double, slope=cython.double, step=cython.double, nxt=cython.double)
 cpdef double dissipative_kick(double v_free, double weight, force)
+
+# the force a kick under the rod's friction and stops takes: its arguments C doubles, its calls C calls
+@cython.final
+cdef class JointDamping:
+    cdef public double s, sp, b_visc, f_coulomb, f_static, v_stribeck, v_slip, s_min, s_max, k, c
+    cdef public bint stops
+    @cython.locals(sp=cython.double, sd=cython.double, n=cython.double, dn=cython.double)
+    cpdef tuple at(self, double rate)

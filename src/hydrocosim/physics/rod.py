@@ -64,6 +64,32 @@ def end_stop_damping_slope(s, sd, s_min, s_max, k, c):
     return 0.0
 
 
+class JointDamping:
+    """rate -> (Q_v, dQ_v/dv): the rod's velocity-dependent forces (friction, and with stops = (s_min, s_max, k, c)
+    the end stops' dampers) on a joint at rod position s with transfer function s', as a function of the joint
+    rate: what dissipative_kick takes as its force."""
+
+    def __init__(self, s, sp, friction, stops=None):
+        self.s, self.sp = s, sp
+        self.b_visc, self.f_coulomb, self.f_static, self.v_stribeck, self.v_slip = friction
+        self.stops = stops is not None
+        self.s_min, self.s_max, self.k, self.c = stops if self.stops else (0.0, 0.0, 0.0, 0.0)
+
+    def __call__(self, rate):
+        return self.at(rate)
+
+    def at(self, rate):
+        """(Q_v, dQ_v/dv) at the joint rate `rate`."""
+        sp = self.sp
+        sd = sp * rate
+        n = -friction_force(sd, self.b_visc, self.f_coulomb, self.f_static, self.v_stribeck, self.v_slip)
+        dn = -friction_slope(sd, self.b_visc, self.f_coulomb, self.f_static, self.v_stribeck, self.v_slip)
+        if self.stops:
+            n += end_stop_damping(self.s, sd, self.s_min, self.s_max, self.k, self.c)
+            dn += end_stop_damping_slope(self.s, sd, self.s_min, self.s_max, self.k, self.c)
+        return n * sp, dn * sp * sp
+
+
 def dissipative_kick(v_free, weight, force):
     """The velocity v = v_free + weight force(v) of a backward-Euler kick under a dissipative force, force(v) v <= 0
     (friction, a damper): its root lies between 0 and v_free; Newton's method kept in that bracket, from the

@@ -54,6 +54,45 @@ def rosenbrock23_fsal_step(f, t, y, h, jac, ft, f0):
     return y_new, [h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]) for i in range(n)], f2
 
 
+def _pair_solve(l00, l01, l10, l11, swap, b0, b1):
+    """lu_solve for two states from rosenbrock23_pair_step's factors: its operations in its order (sum() there
+    starts from 0, so 0 + x here: -0.0 becomes 0.0 as there)."""
+    if swap:
+        b0, b1 = b1, b0
+    b1 = (b1 - (0 + l10 * b0) - 0) / l11
+    return (b0 - (0 + l01 * b1)) / l00, b1
+
+
+def rosenbrock23_pair_step(f, t, y, h, jac, ft, f0):
+    """rosenbrock23_fsal_step for two states (a cylinder's or a motor's pair of chambers) in scalars: lu_factor's
+    pivoting and elimination and lu_solve's substitutions, each operation as there and in its order, so the same
+    bits (tests/test_chambers_fast.py)."""
+    hd = h * _D
+    a00, a01 = 1.0 - hd * jac[0][0], 0.0 - hd * jac[0][1]
+    a10, a11 = 0.0 - hd * jac[1][0], 1.0 - hd * jac[1][1]
+    swap = abs(a10) > abs(a00)  # max() of lu_factor: the first of the largest
+    if swap:
+        a00, a01, a10, a11 = a10, a11, a00, a01
+    if a00 == 0.0:
+        raise ArithmeticError("singular iteration matrix")
+    a10 = a10 / a00
+    if a10:
+        a11 -= a10 * a01
+    if a11 == 0.0:
+        raise ArithmeticError("singular iteration matrix")
+    y0, y1, ft0, ft1, f00, f01 = y[0], y[1], ft[0], ft[1], f0[0], f0[1]
+    k10, k11 = _pair_solve(a00, a01, a10, a11, swap, f00 + hd * ft0, f01 + hd * ft1)
+    f1 = f(t + 0.5 * h, [y0 + 0.5 * h * k10, y1 + 0.5 * h * k11])
+    f10, f11 = f1[0], f1[1]
+    k20, k21 = _pair_solve(a00, a01, a10, a11, swap, f10 - k10, f11 - k11)
+    k20, k21 = k20 + k10, k21 + k11
+    y_new = [y0 + h * k20, y1 + h * k21]
+    f2 = f(t + h, y_new)
+    k30, k31 = _pair_solve(a00, a01, a10, a11, swap, f2[0] - _E32 * (k20 - f10) - 2.0 * (k10 - f00) + hd * ft0,
+                           f2[1] - _E32 * (k21 - f11) - 2.0 * (k11 - f01) + hd * ft1)
+    return y_new, [h / 6.0 * (k10 - 2.0 * k20 + k30), h / 6.0 * (k11 - 2.0 * k21 + k31)], f2
+
+
 def _controlled(step, linearize, f, y, h, atol, substep, max_steps, project, what):
     """The step-size control of the Rosenbrock integrations over [0, h]: step(t, y, dt, lin, f(t, y)) ->
     (y_new, error estimate, f(t + dt, y_new)), the linearization lin = linearize(t, y, f(t, y)) renewed at the
@@ -67,7 +106,11 @@ def _controlled(step, linearize, f, y, h, atol, substep, max_steps, project, wha
         if lin is None:
             lin = linearize(t, y, fy)
         y_new, err, f_new = step(t, y, dt, lin, fy)
-        e = max(abs(err[i]) / atol[i] for i in range(n))
+        e = abs(err[0]) / atol[0]
+        for i in range(1, n):  # max(): the first of the largest
+            ei = abs(err[i]) / atol[i]
+            if ei > e:
+                e = ei
         if not math.isfinite(e):
             e = 1e10
         if e <= 1.0:
@@ -92,8 +135,10 @@ def integrate_stiff_fsal(f, y, h, atol, linearization, substep=None, project=Non
     -> (df/dy, df/dt) (analytic, say), formed at the start and after a rejected substep, and f evaluated only where
     the method needs it: the last stage f(t + h, y_new) of an accepted step is the
     next one's first (re-evaluated only where `project` moved the state). Returns (y, last substep, steps)."""
+    one = rosenbrock23_pair_step if len(y) == 2 else rosenbrock23_fsal_step
+
     def step(t, y, dt, lin, fy):
-        return rosenbrock23_fsal_step(f, t, y, dt, lin[0], lin[1], fy)
+        return one(f, t, y, dt, lin[0], lin[1], fy)
     return _controlled(step, linearization, f, y, h, atol, substep, max_steps, project,
                        "stiff chamber integration")
 
