@@ -183,20 +183,29 @@ CASES = {  # function name -> arguments
     "stiff.rosenbrock23_pair_step": pair,
     "kick.damping": lambda: damped()[2:],
     "kick.kick": damped,
+    "balance.step": lambda: [[rng.uniform(1e4, 3e7), rng.uniform(1e4, 3e7)], rng.uniform(-0.1, 0.1),
+                             rng.uniform(-0.5, 0.5)] + balance()[3:] + [rng.choice([1e-3, 1e-4]),
+                                                                        rng.choice([None, 1e-4]), positive(100.0)],
 }
 
 def kicks(m):  # the rod's damping force and the backward-Euler kick under it
     return types.SimpleNamespace(damping=lambda s, sp, fr, stops, rate: m.JointDamping(s, sp, fr, stops)(rate),
                                  kick=lambda v, w, s, sp, fr, stops, _: m.dissipative_kick(
                                      v, w, m.JointDamping(s, sp, fr, stops)))
+def held(ch, st):  # a step of the general balance over h by the W-method (at most 5000 substeps), first substep sub
+    def step(p, s, sd, spool, u, par, h, sub, atol):
+        b = ch.HeldBalance(s, sd, spool, u, par)
+        return st.integrate_stiff_fsal(b.rates, p, h, [atol] * 2, b.linearization, sub, b.project, 5000)
+    return types.SimpleNamespace(step=step)
 modules = {"rod": (rod, pure_rod), "fluid": (fluid, pure_fluid), "valve": (valve, pure_valve),
            "kinematics": (kinematics, pure_kinematics), "chambers": (chambers, pure_chambers),
-           "stiff": (stiff, pure_stiff), "kick": (kicks(rod), kicks(pure_rod))}
+           "stiff": (stiff, pure_stiff), "kick": (kicks(rod), kicks(pure_rod)),
+           "balance": (held(chambers, stiff), held(pure_chambers, pure_stiff))}
 differ = []
 for name, args in CASES.items():
     module, function = name.split(".")
     compiled, pure = (getattr(m, function) for m in modules[module])
-    for _ in range(100000 if module == "rod" else 20000 if module == "kick" else 4000):
+    for _ in range({"rod": 100000, "kick": 20000, "balance": 300}.get(module, 4000)):
         a = args()
         results = []
         for f in (compiled, pure):
@@ -207,7 +216,7 @@ for name, args in CASES.items():
         if results[0] != results[1]:
             differ.append([name, a, results])
 print(json.dumps({"core": core.core, "files": {m: getattr(mod[0], "__file__", "") for m, mod in modules.items()
-                            if m != "kick"},
+                            if m not in ("kick", "balance")},
                   "differ": differ[:5], "count": len(differ)}))
 """
 

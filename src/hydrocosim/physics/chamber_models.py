@@ -137,16 +137,10 @@ class GeneralChambers:
 
     def step(self, p1, p2, h, s, sd, spool, u, substeps, atol):
         """(p1, p2, substeps, spool) after h with s, s' held: the stiff balance by the W-method."""
-        par = self.par
-
-        def rates(t, p):
-            return chambers.chamber_rates(p, s, sd, chambers.spool_at(spool, u, t, par), u, par)
-
-        def linearization(t, p, _):
-            return chambers.chamber_linearization(p, s, sd, chambers.spool_at(spool, u, t, par), u, par)
-        p, sub, _ = stiff.integrate_stiff_fsal(rates, [p1, p2], h, [atol] * 2, linearization, substeps[0],
-                                               lambda p: chambers.project(p, par))
-        return p[0], p[1], [sub, None], chambers.spool_at(spool, u, h, par)
+        held = chambers.HeldBalance(s, sd, spool, u, self.par)
+        p, sub, _ = stiff.integrate_stiff_fsal(held.rates, [p1, p2], h, [atol] * 2, held.linearization, substeps[0],
+                                               held.project)
+        return p[0], p[1], [sub, None], chambers.spool_at(spool, u, h, self.par)
 
 
 def chamber_model(par, general):

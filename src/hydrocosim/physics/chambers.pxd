@@ -49,3 +49,14 @@ cpdef tuple edge_flow_slopes(double x, double p1, double p2, dict par)
                dn22=cython.double, e1=cython.double, e2=cython.double, de1=cython.double, de2=cython.double,
                xd=cython.double, pv=cython.double, i=cython.Py_ssize_t, pi=cython.double, rate=cython.double)
 cpdef tuple chamber_linearization(p, double s, double sd, spool, double u, dict par)
+cpdef list project(p, dict par)
+
+# the balance a step of the W-method integrates: its methods C calls of the functions above
+@cython.final
+cdef class HeldBalance:
+    cdef public double s, sd, u
+    cdef public object spool
+    cdef public dict par
+    cpdef list rates(self, double t, p)
+    cpdef tuple linearization(self, double t, p, f)
+    cpdef list project(self, p)

@@ -160,6 +160,27 @@ def project(p, par):
     return p
 
 
+class HeldBalance:
+    """The balance over a step with the rod's s, s' and the command u held and the spool moving from `spool`
+    (spool_at): the rates, the linearization and the projection the W-method takes (stiff.integrate_stiff_fsal)."""
+
+    def __init__(self, s, sd, spool, u, par):
+        self.s, self.sd, self.u, self.spool, self.par = s, sd, u, spool, par
+
+    def rates(self, t, p):
+        """chamber_rates at time t into the step."""
+        return chamber_rates(p, self.s, self.sd, spool_at(self.spool, self.u, t, self.par), self.u, self.par)
+
+    def linearization(self, t, p, f):
+        """chamber_linearization at time t into the step (f, the rates there, unused)."""
+        return chamber_linearization(p, self.s, self.sd, spool_at(self.spool, self.u, t, self.par), self.u,
+                                     self.par)
+
+    def project(self, p):
+        """project(p, par)."""
+        return project(p, self.par)
+
+
 # ---------------------------------------------------------------- analytic linearization of the balance
 
 def _edge_slopes(area, up, down, c, par):

@@ -9,3 +9,7 @@ cdef (double, double) _pair_solve(double l00, double l01, double l10, double l11
                f00=cython.double, f01=cython.double, k10=cython.double, k11=cython.double, f10=cython.double,
                f11=cython.double, k20=cython.double, k21=cython.double, k30=cython.double, k31=cython.double)
 cpdef tuple rosenbrock23_pair_step(f, double t, y, double h, jac, ft, f0)
+# the step control's time and counts in C; the error e a Python float (its power e ** (-1/3) Python's, which Cython's
+# power of two doubles is not in general)
+@cython.locals(t=cython.double, dt=cython.double, count=cython.Py_ssize_t, n=cython.Py_ssize_t, i=cython.Py_ssize_t)
+cpdef tuple _controlled(step, linearize, f, y, double h, atol, substep, Py_ssize_t max_steps, project, what)
