@@ -223,11 +223,12 @@ print(json.dumps({"core": core.core, "files": {m: getattr(mod[0], "__file__", ""
 
 @needs_compiler
 def test_typed_scalar_functions_give_the_pure_ones_bits(builds, tmp_path):
-    """The physics functions typed with C doubles (with the general chamber balance and the two-state W-method step),
-    called in the compiled core and in the pure module on the same
-    random arguments (zeros, signed zeros, magnitudes from 1e-8 to 1e8, whole and fractional exponents): the same
-    value to the last bit, or the same exception. It fails where the C compiler folds pow(x, 2.0) into x * x (about
-    one friction value in 20000 differs then in its last bit)."""
+    """The physics functions typed with C doubles (also the general chamber balance, a step of it by the W-method
+    through HeldBalance, the two-state W-method step, the rod's JointDamping and the kick under it), called in
+    the compiled core and in the pure module on the same random arguments (zeros, signed zeros, magnitudes from
+    1e-8 to 1e8, whole and fractional exponents): the same value to the last bit, or the same exception. It fails
+    where the C compiler folds pow(x, 2.0) into x * x (about one friction value in 20000 differs then in its last
+    bit)."""
     _, _, compiled = builds
     done = subprocess.run([sys.executable, "-c", SCALARS, str(compiled["G1"]), str(tmp_path / "unzipped")],
                           capture_output=True, text=True, timeout=120)

@@ -28,11 +28,11 @@ cpdef tuple _all_flows(double p1, double p2, double x, dict par)
 cpdef tuple net_valve_inflows(double qv1, double qv2, double l1, double l2, double r1, double r2)
 @cython.locals(gi=cython.double)
 cpdef tuple net_inflow_slopes(double g1, double g2, double p1, double p2, dict par)
+cpdef double bulk_modulus(double p, dict par)
+cpdef double bulk_modulus_slope(double p, dict par)
 @cython.locals(p1=cython.double, p2=cython.double, qv1=cython.double, qv2=cython.double, l1=cython.double,
                l2=cython.double, _=cython.double, r1=cython.double, r2=cython.double, n1=cython.double,
                n2=cython.double, vol1=cython.double, vol2=cython.double, dp1=cython.double, dp2=cython.double)
-cpdef double bulk_modulus(double p, dict par)
-cpdef double bulk_modulus_slope(double p, dict par)
 cpdef list chamber_rates(p, double s, double sd, spool, double u, dict par)
 @cython.locals(ps=cython.double, floor=cython.double, p_tr=cython.double, dtr=cython.double, d_up=cython.double,
                d_area=cython.double)

@@ -1,6 +1,7 @@
 # Cython's augmenting declarations of stiff.py for the compiled build of the FMUs' core (hydrocosim.build): the
-# two-state W-method step in C doubles; the general n-state one and the step control as they are, every value a
-# Python object (the pure module's arithmetic and errors). The .py stays the source, and what the pure build runs.
+# two-state W-method step in C doubles, and the step control's time and counts; the general n-state step as it is,
+# every value a Python object (the pure module's arithmetic and errors). The .py stays the source, and what the
+# pure build runs.
 cimport cython
 
 cdef (double, double) _pair_solve(double l00, double l01, double l10, double l11, bint swap, double b0, double b1)
