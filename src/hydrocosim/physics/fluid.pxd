@@ -10,7 +10,7 @@ from libc cimport math
 cpdef double effective_bulk_modulus(double p, double e_fluid, double air_fraction, double p_atm, kappa,
                                     double e_line)
 @cython.locals(q_int=cython.double)
-cpdef tuple leakage_flows(double p1, double p2, double p_tank, double g_int, double g_ext1, double g_ext2)
+cpdef (double, double, double) leakage_flows(double p1, double p2, double p_tank, double g_int, double g_ext1, double g_ext2)
 cpdef double relief_flow(double p, double p_crack, double conductance)
 cpdef double cavitation_rate(double p, double rate, double p_vapor)
 @cython.locals(e=cython.double, air=cython.double, oil=cython.double, x=cython.double, g=cython.double,

@@ -10,7 +10,7 @@ cpdef double regularized_orifice_flow(double coefficient, double p_up, double p_
 @cython.locals(d_h=cython.double)
 cpdef double transition_pressure(double area, double mu, double rho, double nu, double re_crit)
 cpdef double edge_coefficient(double mu, double rho, double q_rated, double u_rated, double dp_rated)
-cpdef tuple edge_areas(double x, double overlap)
+cpdef (double, double, double, double) edge_areas(double x, double overlap)
 cpdef double bypass_area(double x, double area, double closing)
 cpdef double saturate(double x, double limit)
 @cython.locals(dp=cython.double, r2=cython.double)
