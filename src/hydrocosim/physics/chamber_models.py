@@ -140,7 +140,7 @@ class GeneralChambers:
         held = chambers.HeldBalance(s, sd, spool, u, self.par)
         p, sub, _ = stiff.integrate_stiff_fsal(held.rates, [p1, p2], h, [atol] * 2, held.linearization, substeps[0],
                                                held.project)
-        return p[0], p[1], [sub, None], chambers.spool_at(spool, u, h, self.par)
+        return p[0], p[1], [sub, None], self.spool_at(spool, u, h)
 
 
 def chamber_model(par, general):
