@@ -35,7 +35,8 @@ class Recorder(Observer):
             plan.setdefault(inst, ([], []))
             plan[inst][0].append(j)
             plan[inst][1].append(system.instances[inst].vr([var])[0])
-        self.plan = [(inst, cols, system.every_point(inst, vrs)) for inst, (cols, vrs) in plan.items()]
+        self.plan = [(inst, np.array(cols, dtype=int), system.every_point(inst, vrs))
+                     for inst, (cols, vrs) in plan.items()]
         self.communicated(system, t)
         self.accepted(system, t)
 
@@ -52,13 +53,13 @@ class Recorder(Observer):
 
 def bond_residuals(bonds, start, end, held, h):
     """Energy residual of each power bond over a step: what the effort side gave (its own torque, the
-    flow it was held at) minus what the flow side received (the torque it was held at, its own rate)."""
-    out = np.zeros(len(bonds))
-    for b, (e, f) in enumerate(bonds):
-        given = 0.5 * (start[e] + end[e]) * held[f] * h
-        received = held[e] * 0.5 * (start[f] + end[f]) * h
-        out[b] = given - received
-    return out
+    flow it was held at) minus what the flow side received (the torque it was held at, its own rate).
+    bonds: (effort, flow) connection pairs, or the two index arrays of them."""
+    e, f = bonds if isinstance(bonds, tuple) else (np.array([b[0] for b in bonds], dtype=int),
+                                                    np.array([b[1] for b in bonds], dtype=int))
+    given = 0.5 * (start[e] + end[e]) * held[f] * h
+    received = held[e] * 0.5 * (start[f] + end[f]) * h
+    return given - received
 
 
 class EnergyMonitor(Observer):
@@ -69,11 +70,12 @@ class EnergyMonitor(Observer):
     def __init__(self, scenario):
         self.joints = power_bonds(scenario)
         self.bonds = self.joints + supply_bonds(scenario)
+        self._index = (np.array([e for e, _ in self.bonds], dtype=int), np.array([f for _, f in self.bonds], dtype=int))
         self.total = self.supply_total = self.supply_carried = 0.0
 
     def measure(self, start, end, held, h):
         """Each bond's residual over a step from start to end values, the inputs held at held."""
-        return bond_residuals(self.bonds, start, end, held, h)
+        return bond_residuals(self._index, start, end, held, h)
 
     def error(self, residual, start, end, held, h, rtol):
         """ECCO-style scaled error: the bond residuals against the energy the bonds carried in the step."""
@@ -83,10 +85,10 @@ class EnergyMonitor(Observer):
         return float(np.sum(np.abs(residual)) / (rtol * carried + 1e-12))
 
     def add(self, residual, start=None, end=None, held=None, h=0.0):
-        self.total += float(np.sum(residual))
+        self.total += float(residual.sum())
         n = len(self.joints)
         if len(self.bonds) > n:
-            self.supply_total += float(np.sum(residual[n:]))
+            self.supply_total += float(residual[n:].sum())
             self.supply_carried += sum(abs(held[e] * 0.5 * (start[f] + end[f]) * h) for e, f in self.bonds[n:])
 
 
@@ -110,6 +112,7 @@ class DivergenceMonitor(Observer):
     def __init__(self, scenario):
         self.connections = scenario.connections
         self.watched = [e for e, _ in power_bonds(scenario)]  # all in N.m
+        self._watched = np.array(self.watched, dtype=int)
         self.peak, self.growth = [], []  # the largest |value| so far; per step (factor, connection)
 
     def started(self, system, t):
@@ -119,7 +122,7 @@ class DivergenceMonitor(Observer):
         if not self.watched:
             return
         latest = system.history.latest
-        values = [abs(float(latest[i])) for i in self.watched]
+        values = np.abs(latest[self._watched]).tolist()
         floor = self.NOISE * max(max(self.peak), max(values))
         worst, which = 0.0, self.watched[0]
         for k, (value, peak) in enumerate(zip(values, self.peak)):
