@@ -13,7 +13,7 @@ from .errors import BuildError, InputError, SimulationError
 SEED = "seed_three_link.toml"
 SCENARIO_HELP = "scenario TOML file, or a shipped scenario's name (`hydrocosim scenarios`); default: the seed"
 RUN_OPTIONS = ("coupling", "coupling_tolerance", "max_iterations", "adaptive", "error_tolerance", "min_step",
-               "max_step", "energy_correction")
+               "max_step", "energy_correction", "processes")
 
 
 def scenarios_dir():
@@ -99,6 +99,7 @@ def _run_parser(sub):
     run.add_argument("--max-step", type=_positive, help="largest communication step, s (with --adaptive)")
     run.add_argument("--energy-correction", action="store_true", default=None,
                      help="NEPCE-style energy correction at the power bonds (explicit schemes)")
+    run.add_argument("--processes", type=int, help="processes the units are spread over, stepped at once (default 1)")
     run.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where FMUs are built (default: build/fmus)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--no-plots", action="store_true", help="write results.csv only")
@@ -216,8 +217,9 @@ def _run_scenario(args):
         except InputError as error:
             raise InputError(f"--algorithm: {error.args[0]}") from None
     options = {k: getattr(args, k) for k in RUN_OPTIONS if getattr(args, k) is not None}
-    if options.get("max_iterations", 1) < 1:
-        raise InputError("--max-iterations: must be a positive integer")
+    for key in ("max_iterations", "processes"):
+        if options.get(key, 1) < 1:
+            raise InputError(f"--{key.replace('_', '-')}: must be a positive integer")
     if args.algorithm_option:
         options["algorithm_options"] = dict(args.algorithm_option)
     try:

@@ -57,8 +57,18 @@ class FmuArchive:
             raise
         self.vrs = {v.name: v.valueReference for v in self.model_description.modelVariables}
 
+    @classmethod
+    def unpacked(cls, path, unzip_dir):
+        """The archive another process unpacked into unzip_dir, which that process keeps (close leaves it)."""
+        self = cls.__new__(cls)
+        self.path, self.unzip_dir, self._tmp = Path(path), unzip_dir, None
+        self.model_description = read_model_description(unzip_dir)
+        self.vrs = {v.name: v.valueReference for v in self.model_description.modelVariables}
+        return self
+
     def close(self):
-        shutil.rmtree(self._tmp, ignore_errors=True)
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
 
 
 class FmuCallError(FMICallException):

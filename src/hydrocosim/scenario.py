@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -95,6 +96,7 @@ class Settings:
     stiffness_check: str = "warn"      # "warn": the bonds' numbers against the plan's region (master.stiffness)
     stiffness_accepted: str = ""       # why the scenario keeps a plan the check finds too stiff (no warning then)
     algorithm_options: dict = field(default_factory=dict)  # keyword arguments of the algorithm
+    processes: int = 1                 # processes the units are spread over, stepped at once (master.processes)
 
 
 SIMULATION_KEYS = {f.name for f in fields(Settings)}
@@ -168,7 +170,7 @@ def _settings(chk, sim, overrides):
             value = float(chk.number(value, where, positive=True))
         elif key == "start_time":
             value = float(chk.number(value, where))
-        elif key == "max_iterations":
+        elif key in ("max_iterations", "processes"):
             value = chk.number(value, where, positive=True, integer=True)
         elif key in ("adaptive", "energy_correction") and not isinstance(value, bool):
             chk.fail(where, f"must be true or false, got {value!r}")
@@ -213,6 +215,15 @@ def _check_settings(chk, st):
         chk.fail("simulation.extrapolation", f"must be 0, 1 or 2, got {st.extrapolation!r}")
     for key in ("step", "stop_time"):
         chk.number(getattr(st, key), f"simulation.{key}", positive=True)
+    chk.number(st.processes, "simulation.processes", positive=True, integer=True)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    if st.processes > cores:  # each process spins while it waits: more of them than cores would take turns
+        chk.fail("simulation.processes", f"must be at most the {cores} cores this process may use, got {st.processes}")
+    if st.processes > 1 and (st.algorithm != "jacobi" or st.propagation != "after-step"):
+        chk.fail("simulation.processes", f"steps units at once under algorithm = \"jacobi\" with propagation = "
+                 f"\"after-step\" (the plan of the OSP and SSP exports), got {st.algorithm} with {st.propagation}: "
+                 "there the values passed between the units within a step would each cross processes, slower than "
+                 "one process")
     if st.step > st.stop_time - st.start_time:
         chk.fail("simulation.step", f"must not exceed the simulated time, got {st.step}")
 

@@ -10,13 +10,8 @@ class Jacobi(Algorithm):
     """Every unit steps from the same communication point, its inputs held by the hold rule on past points."""
 
     def step(self, system, t, h):
-        held = np.zeros(system.n_connections)
-        explicit = system.extrapolated(t, h)
-        for name in system.units:
-            idx = system.inputs_of(name)
-            held[idx] = explicit[idx]
-            system.set_inputs(name, held, h)
-            system.do_step(name, t, h)
+        held = system.extrapolated(t, h)
+        system.step_all(held, t, h)
         return StepResult(held)
 
 

@@ -107,6 +107,7 @@ class Execution:
         system, control = self.system, self.control
         try:
             result = self.algorithm.step(system, t, h)
+            system.settle()
         except FmuError:
             if not control.retry(h):
                 raise

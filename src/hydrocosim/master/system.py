@@ -10,13 +10,15 @@ import numpy as np
 
 from ..fmi2 import FmuArchive, FmuCallError, FmuInstance
 from .hold import History
+from .processes import RemoteInstance, WorkerProcess, placement
 from .topology import propagation_levels, start_values
 
 FmuError = FmuCallError  # what an FMU call that is refused raises
 
 
 class CoupledSystem:
-    """The instances of a scenario, loaded from the FMU files given for them (nothing is built here)."""
+    """The instances of a scenario, loaded from the FMU files given for them (nothing is built here); with
+    scenario.settings.processes above 1, spread over that many processes (this one and workers)."""
 
     def __init__(self, scenario, paths: dict, archives: dict | None = None, logging_on: bool = True):
         self.scenario = scenario
@@ -32,17 +34,24 @@ class CoupledSystem:
         self.at_start = start_values(scenario)  # connections held at their value at the step's start
         self._at_start = frozenset(self.at_start)
         self._shared = dict(archives or {})  # unpacked by the caller, left open
-        self._archives, self.instances = {}, {}
+        self._archives, self.instances, self.workers = {}, {}, []
+        where = placement(scenario, scenario.settings.processes)
         try:
+            self.workers = [WorkerProcess(k, self.log) for k in range(1, scenario.settings.processes)]
             for name in self.units:
                 path = paths[name]
                 archive = self._shared.get(path) or self._archives.get(path)
                 if archive is None:
                     archive = self._archives[path] = FmuArchive(path)
-                self.instances[name] = FmuInstance(archive, name, logging_on, log=self.log)
+                k = where[name]
+                self.instances[name] = (RemoteInstance(self.workers[k - 1], archive, name, logging_on) if k else
+                                        FmuInstance(archive, name, logging_on, log=self.log))
         except BaseException:
             self.close()
             raise
+        self._remote_first = sorted(self.units, key=lambda name: where[name] == 0)
+        self._remote = frozenset(name for name in self.units if where[name])
+        self._read_after_step = scenario.settings.propagation == "after-step"
         self._plan()
 
     def _plan(self):
@@ -108,6 +117,11 @@ class CoupledSystem:
             group.set(held[idx])
 
     def do_step(self, name: str, t: float, h: float) -> None:
+        """Step unit `name` from t. Before a unit of this process steps, what is queued to the workers is posted, so
+        that their units step meanwhile."""
+        if self.workers and name not in self._remote:
+            for worker in self.workers:
+                worker.flush()
         self.instances[name].do_step(t, h)
 
     def outputs(self, name: str) -> dict[int, float]:
@@ -123,10 +137,32 @@ class CoupledSystem:
             values[idx] = group.get()
 
     def step_all(self, held: np.ndarray, t: float, h: float) -> None:
-        """Every unit stepped from t with its inputs held at held (Jacobi order: as declared)."""
-        for name in self.units:
-            self.set_inputs(name, held, h)
-            self.do_step(name, t, h)
+        """Every unit stepped from t with its inputs held at held: those in worker processes first, so that they step
+        while this process steps its own, each in declaration order. A refusal is the first unit's to refuse, in
+        declaration order, once every worker has answered."""
+        refused = []
+        try:
+            for name in self._remote_first:
+                self.set_inputs(name, held, h)
+                self.do_step(name, t, h)
+                if self._read_after_step and name in self._remote:
+                    self._point_group(name).prefetch()  # in the step's batch: the next call on it is this read
+        except FmuError as error:
+            refused.append(error)
+        self.settle(refused)
+
+    def settle(self, refused=()) -> None:
+        """Wait for every call queued to a worker process; raise the first refusal among them and `refused`, in
+        declaration order. The execution settles after every algorithm's step: a unit's refusal is its step's."""
+        refused = list(refused)
+        for worker in self.workers:
+            try:
+                worker.settle()
+            except FmuError as error:
+                refused.append(error)
+        if refused:
+            raise min(refused, key=lambda error: self.units.index(error.instance)
+                      if error.instance in self.units else -1)
 
     def rollback(self) -> None:
         """Back to the FMU states saved before the current step (the execution saves them for algorithms
@@ -167,12 +203,17 @@ class CoupledSystem:
         """The values of unit `name`'s point read now: one fmi2GetReal, none where no FMI call has reached the unit
         since the last one (valid until the next point_values of the unit)."""
         point, fmu = self._point[name], self.instances[name]
-        if point[1] is None:
-            point[1], point[2] = fmu.real_group(point[0]), None
+        self._point_group(name)
         if point[2] != fmu.calls:
             point[3] = point[1].get()
             point[2] = fmu.calls
         return point[3]
+
+    def _point_group(self, name):
+        point = self._point[name]
+        if point[1] is None:
+            point[1], point[2] = self.instances[name].real_group(point[0]), None
+        return point[1]
 
     def read(self, name: str, vrs: list) -> np.ndarray:
         """The values of unit `name`'s value references vrs now (its RealGroup made at the first read)."""
@@ -215,11 +256,14 @@ class CoupledSystem:
 
     @property
     def fmu_time(self) -> float:
-        """Wall time spent inside FMU calls so far."""
-        return sum(fmu.fmu_time for fmu in self.instances.values())
+        """Wall time spent inside FMU calls so far: this process's own, and its waits for the worker processes."""
+        return (sum(fmu.fmu_time for fmu in self.instances.values() if isinstance(fmu, FmuInstance))
+                + sum(worker.waited for worker in self.workers))
 
     def close(self) -> None:
         for fmu in self.instances.values():
             fmu.free()
+        for worker in self.workers:
+            worker.close()
         for archive in self._archives.values():
             archive.close()
