@@ -9,6 +9,8 @@ interleaved:
   its arrays built once);
 - by this master through fmpy's FMU2Slave.getReal / setReal (lists converted to ctypes arrays at every call:
   the call path before RealGroup), for the ratio of the two;
+- by this master with the units spread over two processes (simulation.processes = 2: the workers' units step
+  while this process steps its own; the same results bit for bit), where the machine has two cores;
 - by libcosim (libcosimpy) on the OSP export of the plan;
 each on the system's FMUs and on its no-op mirror (every unit a no-op pythonfmu FMU with the same
 connections: benchmarks/hosts.py mirror_toml), which gives the floor of the calls. The master records the
@@ -17,6 +19,8 @@ observer. Wall: the stepping phase (the master's initialization and steps; libco
 """
 import argparse
 import dataclasses
+import math
+import os
 import sys
 import tempfile
 import time
@@ -29,6 +33,8 @@ from hosts import Env, Probe, as_files, joints, log, machine, mirror_toml, run_l
 from hydrocosim.export import export_osp, plan_export
 from hydrocosim.fmi2 import FmuInstance
 from hydrocosim.scenario import load_scenario
+
+TWO = len(os.sched_getaffinity(0)) >= 2  # the units over two processes, where two cores are there
 
 
 class ListGroup:
@@ -111,21 +117,26 @@ def measure(env, system, stop, repeat):
         runs = {"master": lambda sc=sc: probed(sc), "master, fmpy lists": listed,
                 "libcosim": lambda osp=osp, names=names, steps=steps, h=sc.settings.step: run_libcosim(
                     osp, names, steps, h)}
+        if TWO:
+            spread = dataclasses.replace(sc, settings=dataclasses.replace(sc.settings, processes=2))
+            runs["master, 2 processes"] = lambda sc=spread: run_master(sc)
         rows[kind] = best_of(repeat, runs)
     return rows
 
 
 def table(results, stop, repeat):
     lines = [f"{machine()}; {stop:g} s at each system's step, best of {repeat}, interleaved", "",
-             "| system | FMUs | master, s | master, fmpy lists, s | libcosim, s | master / libcosim | lists / libcosim "
-             "| lists / master |", "|---|---|---|---|---|---|---|---|"]
+             "| system | FMUs | master, s | master, fmpy lists, s | master, 2 processes, s | libcosim, s "
+             "| master / libcosim | 2 processes / libcosim | lists / master |", "|---|---|---|---|---|---|---|---|---|"]
     for system, rows in results.items():
         for kind, b in rows.items():
             m, old, lc = b["master"], b["master, fmpy lists"], b["libcosim"]
-            lines.append(f"| {system} | {kind} | {m:.3f} | {old:.3f} | {lc:.3f} | {m / lc:.2f} | {old / lc:.2f} "
-                         f"| {old / m:.2f} |")
+            two = b.get("master, 2 processes", math.nan)
+            lines.append(f"| {system} | {kind} | {m:.3f} | {old:.3f} | {two:.3f} | {lc:.3f} | {m / lc:.2f} "
+                         f"| {two / lc:.2f} | {old / m:.2f} |")
         floor = rows["no-op"]["master"]
-        lines.append(f"| {system} | real / no-op floor, master | {rows['fmus']['master'] / floor:.2f} | | | | | |")
+        lines.append(f"| {system} | real / no-op floor, master | {rows['fmus']['master'] / floor:.2f} "
+                     "| | | | | | |")
     lines += ["", "This master's best run of each, us per step inside each instance's calls (its own clock), and the "
               "master's own time:", "", "| system | instance | real FMUs | no-op mirror |", "|---|---|---|---|"]
     for system, rows in results.items():
