@@ -219,7 +219,7 @@ class RemoteGroup:
         self._read = None  # [instance.calls after a read queued ahead (prefetch), its values once answered]
 
     def prefetch(self):
-        """Queue the read a get() right after the calls queued before it will return, without a wait of its own."""
+        """Queue a read behind the calls queued before it, for the next get() to return without a wait of its own."""
         fmu = self.instance
         fmu.calls += 1
         self._read = [fmu.calls, None]
