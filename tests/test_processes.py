@@ -57,6 +57,7 @@ def test_two_processes_give_the_results_of_one_bit_for_bit(fmu_dir, workers, set
         assert np.array_equal(two[name], one[name]), name
     for key in ("iterations", "rejected_steps", "unconverged_steps", "energy_residual"):
         assert two.stats[key] == one.stats[key], key
+    assert 0 < two.stats["fmu_time"] < two.stats["wall_time"]  # the waits for the worker, not its instantiation
 
 
 def test_every_process_gets_units_and_the_master_the_lightest_share():
