@@ -140,7 +140,7 @@ def _count_up(name, n):
     shm = processes._attach(name)
     channel = processes._Channel(shm)
     for i in range(1, n + 1):
-        channel.set(0, i)
+        channel.set(processes.POSTED, i)
     channel.release()
     shm.close()
 
@@ -151,14 +151,14 @@ def test_the_other_side_never_reads_a_word_being_written():
     few thousand reads)."""
     import multiprocessing
     from multiprocessing import shared_memory
-    shm = shared_memory.SharedMemory(create=True, size=processes.HEADER.size)
+    shm = shared_memory.SharedMemory(create=True, size=processes.HEADER_SIZE)
     channel = processes._Channel(shm)
     n, last, reads = 300_000, 0, 0
     writer = multiprocessing.get_context("fork").Process(target=_count_up, args=(shm.name, n))
     try:
         writer.start()
         while last < n:
-            value = channel.get(0)
+            value = channel.get(processes.POSTED)
             assert last <= value <= n, (last, value)
             last, reads = value, reads + 1
         writer.join(10)

@@ -46,7 +46,7 @@ class FmuArchive:
 
     def __init__(self, path):
         self.path = Path(path)
-        self.model_description = read_model_description(str(self.path))
+        self._describe(str(self.path))
         self._tmp = tempfile.mkdtemp(prefix="hydrocosim_fmu_")
         try:
             self.unzip_dir = extract(str(self.path), unzipdir=self._tmp)
@@ -55,6 +55,10 @@ class FmuArchive:
             if isinstance(error, OSError) and not error.filename:  # a write that failed names no file
                 error.filename = f"{self.path} (unpacked into {self._tmp})"
             raise
+
+    def _describe(self, source):
+        """The modelDescription of source (the .fmu file or its unpacked folder) and its value references."""
+        self.model_description = read_model_description(source)
         self.vrs = {v.name: v.valueReference for v in self.model_description.modelVariables}
 
     @classmethod
@@ -62,8 +66,7 @@ class FmuArchive:
         """The archive another process unpacked into unzip_dir, which that process keeps (close leaves it)."""
         self = cls.__new__(cls)
         self.path, self.unzip_dir, self._tmp = Path(path), unzip_dir, None
-        self.model_description = read_model_description(unzip_dir)
-        self.vrs = {v.name: v.valueReference for v in self.model_description.modelVariables}
+        self._describe(unzip_dir)
         return self
 
     def close(self):

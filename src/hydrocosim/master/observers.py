@@ -54,9 +54,8 @@ class Recorder(Observer):
 def bond_residuals(bonds, start, end, held, h):
     """Energy residual of each power bond over a step: what the effort side gave (its own torque, the
     flow it was held at) minus what the flow side received (the torque it was held at, its own rate).
-    bonds: (effort, flow) connection pairs, or the two index arrays of them."""
-    e, f = bonds if isinstance(bonds, tuple) else (np.array([b[0] for b in bonds], dtype=int),
-                                                    np.array([b[1] for b in bonds], dtype=int))
+    bonds: the index arrays of the bonds' effort and flow connections."""
+    e, f = bonds
     given = 0.5 * (start[e] + end[e]) * held[f] * h
     received = held[e] * 0.5 * (start[f] + end[f]) * h
     return given - received

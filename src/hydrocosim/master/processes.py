@@ -15,7 +15,6 @@ import pickle
 import platform
 import select
 import signal
-import struct
 import subprocess
 import sys
 import time
@@ -25,10 +24,12 @@ import numpy as np
 
 from ..fmi2 import FmuCallError
 
-HEADER = struct.Struct("6q")  # posted batch, answered batch, worker asleep, master asleep, batch bytes, answer bytes
+# the shared header's 8-byte words, then the batch's area and the answer's
+POSTED, ANSWERED, WORKER_ASLEEP, MASTER_ASLEEP, BATCH_BYTES, ANSWER_BYTES = range(6)
+HEADER_SIZE = 6 * 8
 AREA = 1 << 22  # bytes for a batch and for its answer, each
-# spinning needs stores seen in order by the other process (x86's order); elsewhere both sides sleep at once
 ENTRY = "from hydrocosim.master.processes import main; main()"  # not -m: the package imports this module first
+# spinning needs stores seen in order by the other process (x86's order); elsewhere both sides sleep at once
 SPIN = 0.002 if platform.machine().lower() in ("x86_64", "amd64", "i686", "i386") else 0.0
 
 
@@ -52,7 +53,7 @@ class _Channel:
 
     def __init__(self, shm):
         self.buf = shm.buf
-        self.words = shm.buf[:HEADER.size].cast("q")
+        self.words = shm.buf[:HEADER_SIZE].cast("q")
 
     def get(self, index):
         return self.words[index]
@@ -60,14 +61,17 @@ class _Channel:
     def set(self, index, value):
         self.words[index] = value
 
-    def write(self, offset, data):
+    def write(self, size_slot, data):
+        """data into the area whose size the header keeps at size_slot (BATCH_BYTES or ANSWER_BYTES)."""
         if len(data) > AREA:
             raise OverflowError(f"{len(data)} bytes exceed the {AREA} of the worker's shared area")
-        self.buf[HEADER.size + offset:HEADER.size + offset + len(data)] = data
-        self.set(4 if offset == 0 else 5, len(data))
+        start = HEADER_SIZE + (size_slot - BATCH_BYTES) * AREA
+        self.buf[start:start + len(data)] = data
+        self.set(size_slot, len(data))
 
-    def read(self, offset, n):
-        return pickle.loads(self.buf[HEADER.size + offset:HEADER.size + offset + n])
+    def read(self, size_slot):
+        start = HEADER_SIZE + (size_slot - BATCH_BYTES) * AREA
+        return pickle.loads(self.buf[start:start + self.get(size_slot)])
 
     def release(self):
         self.words.release()
@@ -99,7 +103,7 @@ class WorkerProcess:
     def __init__(self, index: int, log: list):
         self.index, self.log = index, log
         try:
-            self.shm = shared_memory.SharedMemory(create=True, size=HEADER.size + 2 * AREA)
+            self.shm = shared_memory.SharedMemory(create=True, size=HEADER_SIZE + 2 * AREA)
         except OSError as error:  # /dev/shm full, or none
             error.filename = error.filename or f"the shared memory of worker process {index}"
             raise
@@ -140,10 +144,10 @@ class WorkerProcess:
             data = pickle.dumps([op[:2] if op[0] == "get" else op for op in self.queue],
                                 protocol=pickle.HIGHEST_PROTOCOL)
             self.queue = []
-            self.channel.write(0, data)
+            self.channel.write(BATCH_BYTES, data)
             self.posted += 1
-            self.channel.set(0, self.posted)
-            if self.channel.get(2):  # asleep: wake it
+            self.channel.set(POSTED, self.posted)
+            if self.channel.get(WORKER_ASLEEP):  # asleep: wake it
                 try:
                     self.proc.stdin.write(b"w")
                     self.proc.stdin.flush()
@@ -159,7 +163,7 @@ class WorkerProcess:
             self.flush()
             ch, t0 = self.channel, time.perf_counter()
             try:
-                _wait(ch, 1, self.posted, self.done_fd, 3)
+                _wait(ch, ANSWERED, self.posted, self.done_fd, MASTER_ASLEEP)
             except EOFError:  # the worker is gone
                 try:
                     self.proc.wait(timeout=5)
@@ -168,7 +172,7 @@ class WorkerProcess:
             finally:
                 self.waited += time.perf_counter() - t0
             self.answered = self.posted
-            results, refused, messages, clocks = ch.read(AREA, ch.get(5))
+            results, refused, messages, clocks = ch.read(ANSWER_BYTES)
             self.log.extend(messages)
             for name, fmu_time in clocks.items():
                 self.instances[name].fmu_time = fmu_time
@@ -212,7 +216,7 @@ class RemoteGroup:
     it (the same rule, so that the calls and the instance's counters are those of an instance in this process)."""
 
     def __init__(self, instance, vrs):
-        self.instance, self.n = instance, len(vrs)
+        self.instance = instance
         self.id = instance.worker.new_id()
         instance.worker.queue.append(("group", self.id, instance.name, list(vrs)))
         self._last, self._set_at = None, None
@@ -237,17 +241,13 @@ class RemoteGroup:
 
     def set(self, values):
         fmu = self.instance
-        data = bytes(memoryview(_float_array(values)))
+        data = np.asarray(values, dtype=np.float64).tobytes()
         if self._set_at == fmu.inputs_changed and data == self._last:
             return
         fmu.calls += 1
         fmu.inputs_changed += 1
         fmu.worker.queue.append(("set", self.id, data))
         self._set_at, self._last = fmu.inputs_changed, data
-
-
-def _float_array(values):
-    return np.ascontiguousarray(values, dtype=np.float64)
 
 
 class RemoteInstance:
@@ -380,12 +380,12 @@ def _serve(shm_name, done_fd):
     try:
         while True:
             try:
-                _wait(channel, 0, done, wake, 2, changed=True)
+                _wait(channel, POSTED, done, wake, WORKER_ASLEEP, changed=True)
             except EOFError:
                 return
-            done = channel.get(0)
+            done = channel.get(POSTED)
             results, refused = [], None
-            for kind, *args in channel.read(0, channel.get(4)):
+            for kind, *args in channel.read(BATCH_BYTES):
                 if kind == "exit":
                     return
                 try:
@@ -404,9 +404,9 @@ def _serve(shm_name, done_fd):
                 kept = messages[-1000:]
                 kept.insert(0, ("WARNING", f"{len(messages) - len(kept)} messages of the worker process left out"))
                 answer = pickle.dumps((results, refused, kept, clocks), protocol=pickle.HIGHEST_PROTOCOL)
-            channel.write(AREA, answer)
-            channel.set(1, done)
-            if channel.get(3):
+            channel.write(ANSWER_BYTES, answer)
+            channel.set(ANSWERED, done)
+            if channel.get(MASTER_ASLEEP):
                 os.write(done_fd, b"d")
     finally:
         served.close()

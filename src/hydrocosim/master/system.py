@@ -51,8 +51,8 @@ class CoupledSystem:
             raise
         for worker in self.workers:  # as an instance's clock, which starts after fmi2Instantiate
             worker.waited = 0.0
-        self._remote_first = sorted(self.units, key=lambda name: where[name] == 0)
         self._remote = frozenset(name for name in self.units if where[name])
+        self._remote_first = sorted(self.units, key=lambda name: name not in self._remote)
         self._read_after_step = scenario.settings.propagation == "after-step"
         self._plan()
 
